@@ -1,0 +1,7 @@
+"""``python -m palpation`` is the ``palpate`` command."""
+
+import sys
+
+from palpation.cli import main
+
+sys.exit(main())

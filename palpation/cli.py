@@ -1,0 +1,72 @@
+"""The ``palpate`` command.
+
+``palpate --sim`` / ``palpate --device URI`` run the servo loop (module
+``palpation.commands.run``); ``palpate <command> ...`` runs one of :data:`COMMANDS`.
+Errors that come from the user's input (bad files, bad values, a missing device) are printed
+as one line, ``palpate: error: ...``, with exit status 2; ``--debug`` shows the traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from typing import Sequence
+
+#: command name -> (module under palpation.commands, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+}
+
+RUN_MODULE = "run"
+
+
+def _load(module: str):
+    return importlib.import_module(f"palpation.commands.{module}")
+
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    from devices.base import DeviceError
+
+    return (ValueError, OSError, KeyError, DeviceError)
+
+
+def build_parser(argv: Sequence[str]) -> tuple[argparse.ArgumentParser, str]:
+    """The parser for this command line and the module that runs it."""
+    if argv and argv[0] in COMMANDS:
+        module, help_text = COMMANDS[argv[0]]
+        parser = argparse.ArgumentParser(prog=f"palpate {argv[0]}", description=help_text)
+    else:
+        module = RUN_MODULE
+        listing = "\n".join(f"  {name:<14} {text}" for name, (_, text) in COMMANDS.items())
+        parser = argparse.ArgumentParser(
+            prog="palpate",
+            description="Touch skin measured by a light-field camera: run the 1 kHz haptic loop "
+                        "(--sim or --device URI), or one of the commands below.",
+            epilog=f"commands (palpate COMMAND --help):\n{listing}",
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    _load(module).add_arguments(parser)
+    return parser, module
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``palpate``; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser, module = build_parser(argv)
+    args = parser.parse_args(argv[1:] if module != RUN_MODULE else argv)
+    try:
+        return int(_load(module).run(args) or 0)
+    except KeyboardInterrupt:
+        print("palpate: interrupted", file=sys.stderr)
+        return 130
+    except _user_errors() as exc:
+        if args.debug:
+            raise
+        message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        print(f"palpate: error: {message}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,250 @@
+"""The part every hardware driver shares: the exchange, its safety and its reconnect.
+
+A :class:`LinkDevice` talks to a device through a transport (serial port, HID) and a
+protocol (subclass hooks).  It owns, once for all drivers:
+
+* the host-driven exchange: ``write_force`` sends a force, the device answers with a state,
+  ``read`` collects that answer (sending a state request first when no answer is pending), so
+  the servo loop's ``read(); write_force(f)`` pattern keeps exactly one request in flight;
+* the safety contract of :mod:`devices.base`: every failure raises a ``DeviceError`` subclass
+  after trying to command zero force; a lost device (``DeviceDisconnected``) is dropped at
+  once so no later call commands force through it; ``close()`` never raises;
+* encoder-glitch rejection (:class:`devices.guard.PositionGuard`);
+* ``reconnect()``: wait for the port to come back and open it again;
+* counters (:attr:`stats`) of exchanges, dropped frames, stale answers and faults.
+
+Subclasses implement ``_connect`` (open transport + handshake, return the DeviceInfo),
+``_disconnect``, ``_send_force``, ``_send_poll``, ``_receive_state`` and ``_flush``.
+"""
+
+from __future__ import annotations
+
+import abc
+import time
+from typing import Any
+
+import numpy as np
+
+from devices.base import (DeviceDisconnected, DeviceError, DeviceInfo, DeviceState, DeviceTimeout,
+                          HapticDevice)
+from devices.guard import PositionGuard
+
+__all__ = ["LinkDevice", "option_float"]
+
+
+def option_float(value: Any, name: str, low: float = 0.0) -> float:
+    """``value`` (a URI query string or a number) as a float above ``low``."""
+    try:
+        result = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"device option {name}={value!r} is not a number") from None
+    if not result > low:
+        raise ValueError(f"device option {name}={value!r} must be above {low:g}")
+    return result
+
+
+class LinkDevice(HapticDevice):
+    """Base of the serial and HID drivers (see the module docstring).
+
+    Parameters
+    ----------
+    label : str
+        How errors name the device, e.g. ``"DIY device on /dev/ttyACM0"``.
+    timeout_s : float
+        Deadline for one answer, seconds.
+    max_speed_m_s, glitch_slack_m : float
+        Encoder-glitch bound (:class:`devices.guard.PositionGuard`).
+    """
+
+    #: whether the device answers every force command with a state (serial protocols do;
+    #: a HID device streams input reports on its own)
+    answers_force = True
+
+    def __init__(self, label: str, timeout_s: float = 0.1, max_speed_m_s: float = 2.0,
+                 glitch_slack_m: float = 0.005) -> None:
+        self.label = label
+        self.timeout_s = float(timeout_s)
+        self._guard_params = (float(max_speed_m_s), float(glitch_slack_m))
+        self._info: DeviceInfo | None = None
+        self._guard: PositionGuard | None = None
+        self._is_open = False
+        self._pending = False
+        self._resync = False
+        self._force = np.zeros(3)
+        self.stats: dict[str, int] = {"exchanges": 0, "bad_frames": 0, "stale_answers": 0,
+                                      "skipped_frames": 0, "glitches": 0, "timeouts": 0,
+                                      "disconnects": 0}
+
+    # -- hooks -------------------------------------------------------------------------------
+    @abc.abstractmethod
+    def _connect(self) -> DeviceInfo:
+        """Open the transport and shake hands; return the device description."""
+
+    @abc.abstractmethod
+    def _disconnect(self) -> None:
+        """Close the transport; never raises."""
+
+    @abc.abstractmethod
+    def _send_force(self, force_n: np.ndarray) -> None:
+        """Send one force command (project frame, newtons)."""
+
+    @abc.abstractmethod
+    def _send_poll(self) -> None:
+        """Ask for a state without changing the force."""
+
+    @abc.abstractmethod
+    def _receive_state(self, deadline: float) -> DeviceState:
+        """Wait (until ``time.monotonic() >= deadline``) for the answer; project frame."""
+
+    @abc.abstractmethod
+    def _flush(self) -> None:
+        """Drop whatever input is buffered (stale or late answers)."""
+
+    # -- HapticDevice ------------------------------------------------------------------------
+    @property
+    def info(self) -> DeviceInfo:
+        if self._info is None:
+            raise DeviceDisconnected(f"{self.label}: not open yet; its description comes from "
+                                     "the device's handshake")
+        return self._info
+
+    @property
+    def is_open(self) -> bool:
+        return self._is_open
+
+    @property
+    def force_n(self) -> np.ndarray:
+        """The force last commanded (project frame, N); zero after any fault."""
+        return self._force.copy()
+
+    def open(self) -> None:
+        if self._is_open:
+            return
+        try:
+            info = self._connect()
+        except DeviceError:
+            self._disconnect()
+            raise
+        self._info = info
+        self._guard = PositionGuard(info.workspace_min_m, info.workspace_max_m,
+                                    max_speed_m_s=self._guard_params[0],
+                                    slack_m=self._guard_params[1])
+        self._is_open = True
+        self._pending = False
+        self._resync = False
+        self._force = np.zeros(3)
+        try:
+            self._exchange_force(np.zeros(3))
+        except DeviceError as exc:
+            self._fail(exc)
+            raise
+
+    def close(self) -> None:
+        if not self._is_open:
+            return
+        try:
+            self._exchange_force(np.zeros(3))
+        except DeviceError:
+            pass
+        self._is_open = False
+        self._pending = False
+        self._disconnect()
+
+    def read(self) -> DeviceState:
+        self._require_open()
+        try:
+            if self._resync:
+                self._flush()
+                self._resync = False
+                self._pending = False
+            if not self._pending:
+                self._send_poll()
+                self._pending = True
+            state = self._receive_state(time.monotonic() + self.timeout_s)
+            self._pending = False
+            self.stats["exchanges"] += 1
+            assert self._guard is not None
+            self._guard.check(state.position_m, state.t_s)
+        except DeviceError as exc:
+            self._fail(exc)
+            raise
+        return state
+
+    def write_force(self, force_n: np.ndarray) -> None:
+        force = np.asarray(force_n, dtype=np.float64).reshape(-1)
+        if force.shape != (3,) or not np.all(np.isfinite(force)):
+            raise ValueError(f"{self.label}: force must be 3 finite newtons, got {force_n!r}")
+        self._require_open()
+        limit = self.info.max_force_n
+        norm = float(np.linalg.norm(force))
+        if norm > limit:
+            force = force * (limit / norm)
+        try:
+            self._exchange_force(force)
+        except DeviceError as exc:
+            self._fail(exc)
+            raise
+
+    def reconnect(self, timeout_s: float = 5.0, interval_s: float = 0.1) -> None:
+        """Close, then try to open again until ``timeout_s`` passes (the device was replugged).
+
+        Raises the last ``DeviceError`` when the device did not come back in time.
+        """
+        self.close()
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                self.open()
+                return
+            except DeviceError:
+                if time.monotonic() + interval_s > deadline:
+                    raise
+                time.sleep(interval_s)
+
+    # -- internals ---------------------------------------------------------------------------
+    def _require_open(self) -> None:
+        if not self._is_open:
+            raise DeviceDisconnected(f"{self.label}: not connected (open() or reconnect() it)")
+
+    def _exchange_force(self, force: np.ndarray) -> None:
+        """Send ``force``, first collecting an answer still in flight."""
+        if self._resync:
+            self._flush()
+            self._resync = False
+            self._pending = False
+        if self._pending:
+            state = self._receive_state(time.monotonic() + self.timeout_s)
+            self._pending = False
+            assert self._guard is not None
+            self._guard.check(state.position_m, state.t_s)
+        self._send_force(force)
+        self._force = force.copy()
+        self._pending = self.answers_force
+
+    def _fail(self, exc: DeviceError) -> None:
+        """Make the failure safe: zero the force if the link still works, else drop it."""
+        from devices.guard import EncoderGlitch
+
+        self._force = np.zeros(3)
+        if isinstance(exc, DeviceDisconnected):
+            self.stats["disconnects"] += 1
+            self._is_open = False
+            self._pending = False
+            self._disconnect()
+            return
+        if isinstance(exc, DeviceTimeout):
+            self.stats["timeouts"] += 1
+        if isinstance(exc, EncoderGlitch):
+            self.stats["glitches"] += 1
+        try:
+            self._flush()
+            self._send_force(np.zeros(3))
+            self._pending = self.answers_force
+            self._resync = not isinstance(exc, EncoderGlitch)
+        except DeviceDisconnected:
+            self.stats["disconnects"] += 1
+            self._is_open = False
+            self._pending = False
+            self._disconnect()
+        except DeviceError:
+            self._resync = True

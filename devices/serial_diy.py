@@ -1,0 +1,345 @@
+"""The open DIY serial protocol (spec: ``devices/PROTOCOL.md``) and its host driver.
+
+Packets are ``type u8, seq u8, body...`` followed by a CRC-16/CCITT-FALSE (little-endian),
+COBS-encoded and sent as ``00 <cobs> 00``.  The host sends HELLO, then FORCE (or POLL) each
+servo tick; the device answers each with a STATE carrying the request's sequence number, and
+drops its force when no valid host packet arrived for ``keepalive_ms``.
+
+The codec functions (``encode_*`` / ``decode_*``) are pure and shared with the emulated
+firmware (:mod:`devices.emulators.diy`); every decoder raises only
+:class:`devices.base.ProtocolError`.
+"""
+
+from __future__ import annotations
+
+import struct
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from devices.base import DeviceInfo, DeviceState, DeviceTimeout, ProtocolError
+from devices.framing import (FrameSplitter, append_crc16, cobs_decode, cobs_encode, cobs_max_encoded,
+                             pack_f32, strip_crc16, unpack_f32)
+from devices.link import LinkDevice, option_float
+from devices.serial_link import SerialLink
+
+__all__ = [
+    "PROTOCOL_VERSION", "MAX_PACKET", "MSG", "Hello", "StateMsg", "encode_frame", "decode_packet",
+    "encode_hello", "decode_hello", "encode_state", "decode_state", "decode_force",
+    "DiySerialDevice", "STATUS_FORCE_ON", "STATUS_WATCHDOG", "STATUS_CLAMPED", "STATUS_FAULT",
+]
+
+PROTOCOL_VERSION = 1
+#: largest packet (type + seq + body + CRC) before COBS, bytes
+MAX_PACKET = 128
+#: message type codes
+MSG = {
+    "HELLO": 0x01, "FORCE": 0x02, "POLL": 0x03, "KEEPALIVE": 0x04,
+    "HELLO_REPLY": 0x81, "STATE": 0x82, "ERROR": 0x8E, "HEARTBEAT": 0x8F,
+}
+ERROR_CODES = {1: "bad CRC", 2: "unknown message type", 3: "bad length", 4: "unsupported version"}
+STATUS_FORCE_ON, STATUS_WATCHDOG, STATUS_CLAMPED, STATUS_FAULT = 0x01, 0x02, 0x04, 0x08
+_VALID_DOF = (1, 2, 3, 6, 7)
+
+_HELLO = struct.Struct("<BBBHHfff3f3fB")   # version dof flags keepalive_ms rate_hz F K B min max len
+_STATE = struct.Struct("<I3f3fHB")          # t_us position velocity buttons status
+NAME_MAX = 32
+
+
+@dataclass(frozen=True)
+class Hello:
+    """The device's description (HELLO_REPLY body)."""
+
+    version: int
+    dof: int
+    velocity_measured: bool
+    keepalive_ms: int
+    rate_hz: int
+    max_force_n: float
+    max_stiffness_n_per_m: float
+    damping_n_s_per_m: float
+    workspace_min_m: tuple[float, float, float]
+    workspace_max_m: tuple[float, float, float]
+    name: str
+
+    def to_info(self, port: str) -> DeviceInfo:
+        return DeviceInfo(name=self.name, dof=self.dof, workspace_min_m=self.workspace_min_m,
+                          workspace_max_m=self.workspace_max_m, max_force_n=self.max_force_n,
+                          max_stiffness_n_per_m=self.max_stiffness_n_per_m,
+                          damping_n_s_per_m=self.damping_n_s_per_m,
+                          nominal_rate_hz=float(self.rate_hz), vendor="DIY (palpation serial protocol v1)",
+                          extra={"port": port, "keepalive_ms": self.keepalive_ms,
+                                 "velocity_measured": self.velocity_measured,
+                                 "protocol": "diy", "protocol_version": self.version})
+
+
+@dataclass(frozen=True)
+class StateMsg:
+    """A STATE body: device time (µs, wraps at 2**32), position m, velocity m/s or None, buttons, status."""
+
+    t_us: int
+    position_m: np.ndarray
+    velocity_m_s: np.ndarray | None
+    buttons: int
+    status: int
+
+
+# -- framing ---------------------------------------------------------------------------------
+def encode_frame(msg_type: int, seq: int, body: bytes = b"") -> bytes:
+    """One wire frame ``00 COBS(type seq body crc16) 00``."""
+    packet = append_crc16(bytes([msg_type & 0xFF, seq & 0xFF]) + bytes(body))
+    if len(packet) > MAX_PACKET:
+        raise ValueError(f"packet of {len(packet)} bytes exceeds MAX_PACKET={MAX_PACKET}")
+    return b"\x00" + cobs_encode(packet) + b"\x00"
+
+
+def decode_packet(frame: bytes) -> tuple[int, int, bytes]:
+    """``(type, seq, body)`` of one COBS frame (delimiters removed); raises ProtocolError."""
+    packet = cobs_decode(frame)
+    if len(packet) > MAX_PACKET:
+        raise ProtocolError(f"packet of {len(packet)} bytes exceeds {MAX_PACKET}")
+    payload = strip_crc16(packet)
+    if len(payload) < 2:
+        raise ProtocolError(f"packet of {len(payload)} bytes has no type and sequence number")
+    return payload[0], payload[1], payload[2:]
+
+
+def make_splitter() -> FrameSplitter:
+    """A frame splitter sized for this protocol."""
+    return FrameSplitter(cobs_max_encoded(MAX_PACKET))
+
+
+# -- bodies ------------------------------------------------------------------------------------
+def encode_hello(hello: Hello) -> bytes:
+    name = hello.name.encode("utf-8")[:NAME_MAX]
+    return _HELLO.pack(hello.version, hello.dof, 1 if hello.velocity_measured else 0,
+                       hello.keepalive_ms, hello.rate_hz, hello.max_force_n,
+                       hello.max_stiffness_n_per_m, hello.damping_n_s_per_m,
+                       *hello.workspace_min_m, *hello.workspace_max_m, len(name)) + name
+
+
+def decode_hello(body: bytes) -> Hello:
+    """Decode and check a HELLO_REPLY body; raises ProtocolError naming the bad field."""
+    if len(body) < _HELLO.size:
+        raise ProtocolError(f"HELLO_REPLY body of {len(body)} bytes, need at least {_HELLO.size}")
+    fields = _HELLO.unpack_from(body)
+    version, dof, flags, keepalive_ms, rate_hz = fields[:5]
+    floats = np.array(fields[5:14], dtype=np.float64)
+    name_len = fields[14]
+    if len(body) != _HELLO.size + name_len or name_len > NAME_MAX:
+        raise ProtocolError(f"HELLO_REPLY name length {name_len} does not match the body "
+                            f"({len(body) - _HELLO.size} bytes left, at most {NAME_MAX})")
+    if not np.all(np.isfinite(floats)):
+        raise ProtocolError("HELLO_REPLY holds a non-finite limit or workspace value")
+    if dof not in _VALID_DOF:
+        raise ProtocolError(f"HELLO_REPLY dof {dof} is not one of {_VALID_DOF}")
+    max_force, stiffness, damping = floats[:3]
+    lo, hi = tuple(floats[3:6].tolist()), tuple(floats[6:9].tolist())
+    if not (max_force > 0 and stiffness > 0 and damping >= 0 and rate_hz > 0 and keepalive_ms > 0):
+        raise ProtocolError(f"HELLO_REPLY limits out of range: max force {max_force} N, stiffness "
+                            f"{stiffness} N/m, damping {damping} N s/m, rate {rate_hz} Hz, "
+                            f"keep-alive {keepalive_ms} ms")
+    if not all(a < b for a, b in zip(lo, hi)) or max(map(abs, lo + hi)) > 10.0:
+        raise ProtocolError(f"HELLO_REPLY workspace {lo}..{hi} m is empty or absurd")
+    try:
+        name = body[_HELLO.size:].decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ProtocolError(f"HELLO_REPLY name is not UTF-8: {exc}") from None
+    return Hello(version, dof, bool(flags & 1), keepalive_ms, rate_hz, float(max_force),
+                 float(stiffness), float(damping), lo, hi, name or "DIY haptic device")
+
+
+def encode_state(t_us: int, position_m, velocity_m_s, buttons: int, status: int) -> bytes:
+    vel = [float("nan")] * 3 if velocity_m_s is None else list(velocity_m_s)
+    return (struct.pack("<I", t_us & 0xFFFFFFFF) + pack_f32(position_m) + pack_f32(vel)
+            + struct.pack("<HB", buttons & 0xFFFF, status & 0xFF))
+
+
+def decode_state(body: bytes) -> StateMsg:
+    """Decode a STATE body; raises ProtocolError on a wrong length or non-finite position."""
+    if len(body) != _STATE.size:
+        raise ProtocolError(f"STATE body of {len(body)} bytes, expected {_STATE.size}")
+    (t_us,) = struct.unpack_from("<I", body)
+    pos = unpack_f32(body[4:16], 3, "STATE position")
+    vel = unpack_f32(body[16:28], 3, "STATE velocity", allow_nan=True)
+    buttons, status = struct.unpack_from("<HB", body, 28)
+    velocity = None if np.isnan(vel).any() else vel
+    return StateMsg(t_us, pos, velocity, buttons, status)
+
+
+def decode_force(body: bytes) -> np.ndarray:
+    """Decode a FORCE body (3 float32 N); raises ProtocolError."""
+    return unpack_f32(body, 3, "FORCE")
+
+
+# -- host driver ---------------------------------------------------------------------------------
+class DiySerialDevice(LinkDevice):
+    """Host side of the DIY protocol over a serial port.
+
+    Parameters
+    ----------
+    port : str
+        Serial port path.
+    baud : int
+        Line rate (USB CDC ignores it), default 1 000 000.
+    timeout_ms : float
+        Deadline for one answer, ms (default 100).
+    handshake_timeout_s : float
+        How long to repeat HELLO at open; covers the ~1.5 s an Arduino's bootloader needs
+        after the port opens (default 2.5 s).
+    retries : int
+        Repeats of a request whose answer arrived corrupted (default 2).
+    max_speed_m_s : float
+        Encoder-glitch bound (default 2 m/s).
+    """
+
+    def __init__(self, port: str, baud: Any = 1_000_000, timeout_ms: Any = 100.0,
+                 handshake_timeout_s: Any = 2.5, retries: Any = 2, max_speed_m_s: Any = 2.0,
+                 **unknown: Any) -> None:
+        if unknown:
+            raise ValueError(f"unknown option(s) for a DIY serial device: {', '.join(sorted(unknown))}")
+        super().__init__(f"DIY device on {port}",
+                         timeout_s=option_float(timeout_ms, "timeout_ms") / 1e3,
+                         max_speed_m_s=option_float(max_speed_m_s, "max_speed_m_s"))
+        self.port = port
+        self.handshake_timeout_s = option_float(handshake_timeout_s, "handshake_timeout_s")
+        self.retries = int(option_float(retries, "retries", low=-1))
+        self._link = SerialLink(port, int(option_float(baud, "baud")))
+        self._splitter = make_splitter()
+        self._frames: deque[bytes] = deque()
+        self._seq = 0
+        self._request = b""
+        self._request_seq = -1
+        self._clock: tuple[int, int] | None = None  # (last raw µs, wrap offset µs)
+        self.last_status = 0
+        self.hello: Hello | None = None
+
+    # transport ----------------------------------------------------------------------------------
+    def _send(self, msg_type: int, body: bytes = b"") -> None:
+        self._seq = (self._seq + 1) & 0xFF
+        self._request = encode_frame(msg_type, self._seq, body)
+        self._request_seq = self._seq
+        self._link.write(self._request)
+
+    def _next_frame(self, deadline: float) -> bytes | None:
+        while not self._frames:
+            data = self._link.read(deadline)
+            if not data:
+                return None
+            self._frames.extend(self._splitter.feed(data))
+        return self._frames.popleft()
+
+    # LinkDevice hooks ---------------------------------------------------------------------------
+    def _connect(self) -> DeviceInfo:
+        self._link.open()
+        self._flush()
+        self._clock = None
+        deadline = time.monotonic() + self.handshake_timeout_s
+        last_error = ""
+        while time.monotonic() < deadline:
+            self._send(MSG["HELLO"], bytes([PROTOCOL_VERSION]))
+            answer_by = min(deadline, time.monotonic() + 0.25)
+            while True:
+                frame = self._next_frame(answer_by)
+                if frame is None:
+                    break
+                try:
+                    msg_type, seq, body = decode_packet(frame)
+                    if msg_type == MSG["ERROR"] and seq == self._request_seq:
+                        raise ProtocolError(f"device refused HELLO: {_error_text(body)}")
+                    if msg_type != MSG["HELLO_REPLY"] or seq != self._request_seq:
+                        continue
+                    hello = decode_hello(body)
+                except ProtocolError as exc:
+                    last_error = str(exc)
+                    self.stats["bad_frames"] += 1
+                    if "refused" in last_error:
+                        raise ProtocolError(f"{self.label}: {last_error}") from None
+                    continue
+                if hello.version != PROTOCOL_VERSION:
+                    raise ProtocolError(f"{self.label} speaks protocol version {hello.version}, "
+                                        f"this host speaks {PROTOCOL_VERSION}")
+                self.hello = hello
+                return hello.to_info(self.port)
+        hint = f" (last bad frame: {last_error})" if last_error else ""
+        raise DeviceTimeout(f"{self.label} did not answer HELLO within {self.handshake_timeout_s:g} s"
+                            f"{hint}; is it running the DIY firmware (assets/firmware/diy_haptic)? "
+                            "For a Haply Inverse3 use ?protocol=inverse3")
+
+    def _disconnect(self) -> None:
+        self._link.close()
+        self._frames.clear()
+        self._splitter.clear()
+
+    def _send_force(self, force_n: np.ndarray) -> None:
+        self._send(MSG["FORCE"], pack_f32(force_n))
+
+    def _send_poll(self) -> None:
+        self._send(MSG["POLL"])
+
+    def keepalive(self) -> None:
+        """Keep the firmware's watchdog from dropping the force while the host is idle."""
+        self._require_open()
+        self._link.write(encode_frame(MSG["KEEPALIVE"], self._seq))
+
+    def _flush(self) -> None:
+        if self._link.is_open:
+            self._link.drain()
+        self._frames.clear()
+        self._splitter.clear()
+
+    def _receive_state(self, deadline: float) -> DeviceState:
+        bad: list[str] = []
+        resent = 0
+        while True:
+            frame = self._next_frame(deadline)
+            if frame is None:
+                detail = f"; {len(bad)} corrupted frame(s) dropped, last: {bad[-1]}" if bad else ""
+                raise DeviceTimeout(f"{self.label}: no answer to request {self._request_seq} within "
+                                    f"{self.timeout_s * 1e3:.0f} ms{detail}")
+            try:
+                msg_type, seq, body = decode_packet(frame)
+                if msg_type == MSG["STATE"]:
+                    if seq != self._request_seq:
+                        self.stats["stale_answers"] += 1
+                        continue
+                    state = decode_state(body)
+                elif msg_type == MSG["ERROR"] and seq == self._request_seq:
+                    raise ProtocolError(f"device rejected request {seq}: {_error_text(body)}")
+                elif msg_type in (MSG["HEARTBEAT"], MSG["HELLO_REPLY"], MSG["ERROR"]):
+                    self.stats["skipped_frames"] += 1
+                    continue
+                else:
+                    raise ProtocolError(f"unknown message type 0x{msg_type:02X}")
+            except ProtocolError as exc:
+                if str(exc).startswith("device rejected"):
+                    raise ProtocolError(f"{self.label}: {exc}") from None
+                self.stats["bad_frames"] += 1
+                bad.append(str(exc))
+                if resent >= self.retries:
+                    raise ProtocolError(f"{self.label}: {len(bad)} corrupted frame(s) while waiting for "
+                                        f"the answer to request {self._request_seq}; last: {bad[-1]}") from None
+                resent += 1
+                self._link.write(self._request)
+                continue
+            self.last_status = state.status
+            return DeviceState(t_s=self._device_time(state.t_us), position_m=state.position_m,
+                               velocity_m_s=state.velocity_m_s, buttons=state.buttons)
+
+    def _device_time(self, t_us: int) -> float:
+        """Unwrap the device's 32-bit microsecond clock into seconds."""
+        if self._clock is None:
+            self._clock = (t_us, 0)
+        last, offset = self._clock
+        if t_us < last and last - t_us > 2 ** 31:
+            offset += 2 ** 32
+        self._clock = (t_us, offset)
+        return (t_us + offset) * 1e-6
+
+
+def _error_text(body: bytes) -> str:
+    code = body[0] if body else 0
+    return ERROR_CODES.get(code, f"error code {code}")

@@ -71,6 +71,7 @@ class LinkDevice(HapticDevice):
         self._pending = False
         self._resync = False
         self._force = np.zeros(3)
+        self._clock: tuple[int, int] | None = None  # (last raw device µs, wrap offset µs)
         self.stats: dict[str, int] = {"exchanges": 0, "bad_frames": 0, "stale_answers": 0,
                                       "skipped_frames": 0, "glitches": 0, "timeouts": 0,
                                       "disconnects": 0}
@@ -144,6 +145,8 @@ class LinkDevice(HapticDevice):
             return
         try:
             self._exchange_force(np.zeros(3))
+            if self._pending:            # wait for the answer: the zero has been applied
+                self._receive_state(time.monotonic() + self.timeout_s)
         except DeviceError:
             pass
         self._is_open = False
@@ -202,6 +205,19 @@ class LinkDevice(HapticDevice):
                 time.sleep(interval_s)
 
     # -- internals ---------------------------------------------------------------------------
+    def _reset_device_clock(self) -> None:
+        self._clock = None
+
+    def _device_time(self, t_us: int) -> float:
+        """Unwrap a device's 32-bit microsecond clock into seconds."""
+        if self._clock is None:
+            self._clock = (t_us, 0)
+        last, offset = self._clock
+        if t_us < last and last - t_us > 2 ** 31:
+            offset += 2 ** 32
+        self._clock = (t_us, offset)
+        return (t_us + offset) * 1e-6
+
     def _require_open(self) -> None:
         if not self._is_open:
             raise DeviceDisconnected(f"{self.label}: not connected (open() or reconnect() it)")
@@ -240,7 +256,9 @@ class LinkDevice(HapticDevice):
             self._flush()
             self._send_force(np.zeros(3))
             self._pending = self.answers_force
-            self._resync = not isinstance(exc, EncoderGlitch)
+            if self._pending:        # confirm: the answer means the zero was applied
+                self._receive_state(time.monotonic() + self.timeout_s)
+                self._pending = False
         except DeviceDisconnected:
             self.stats["disconnects"] += 1
             self._is_open = False

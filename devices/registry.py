@@ -16,6 +16,8 @@ __all__ = ["open_device", "SCHEMES", "UnknownDeviceURI"]
 
 #: scheme -> "module:function" of its opener.
 SCHEMES: dict[str, str] = {
+    "serial": "devices.serial_link:open_serial",
+    "hid": "devices.hid:open_hid",
 }
 
 

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from devices.base import DeviceInfo, DeviceState, DeviceTimeout, ProtocolError
-from devices.framing import (FrameSplitter, append_crc16, cobs_decode, cobs_encode, cobs_max_encoded,
+from devices.framing import (FrameSplitter, append_crc16, check_description, cobs_decode, cobs_encode, cobs_max_encoded,
                              pack_f32, strip_crc16, unpack_f32)
 from devices.link import LinkDevice, option_float
 from devices.serial_link import SerialLink
@@ -42,11 +42,12 @@ MSG = {
 }
 ERROR_CODES = {1: "bad CRC", 2: "unknown message type", 3: "bad length", 4: "unsupported version"}
 STATUS_FORCE_ON, STATUS_WATCHDOG, STATUS_CLAMPED, STATUS_FAULT = 0x01, 0x02, 0x04, 0x08
-_VALID_DOF = (1, 2, 3, 6, 7)
 
 _HELLO = struct.Struct("<BBBHHfff3f3fB")   # version dof flags keepalive_ms rate_hz F K B min max len
 _STATE = struct.Struct("<I3f3fHB")          # t_us position velocity buttons status
 NAME_MAX = 32
+#: bytes between the delimiters of a STATE frame (COBS adds one byte to a packet under 254)
+STATE_FRAME_LEN = 2 + _STATE.size + 2 + 1
 
 
 @dataclass(frozen=True)
@@ -132,18 +133,8 @@ def decode_hello(body: bytes) -> Hello:
     if len(body) != _HELLO.size + name_len or name_len > NAME_MAX:
         raise ProtocolError(f"HELLO_REPLY name length {name_len} does not match the body "
                             f"({len(body) - _HELLO.size} bytes left, at most {NAME_MAX})")
-    if not np.all(np.isfinite(floats)):
-        raise ProtocolError("HELLO_REPLY holds a non-finite limit or workspace value")
-    if dof not in _VALID_DOF:
-        raise ProtocolError(f"HELLO_REPLY dof {dof} is not one of {_VALID_DOF}")
+    lo, hi = check_description("HELLO_REPLY", dof, floats, rate_hz, keepalive_ms)
     max_force, stiffness, damping = floats[:3]
-    lo, hi = tuple(floats[3:6].tolist()), tuple(floats[6:9].tolist())
-    if not (max_force > 0 and stiffness > 0 and damping >= 0 and rate_hz > 0 and keepalive_ms > 0):
-        raise ProtocolError(f"HELLO_REPLY limits out of range: max force {max_force} N, stiffness "
-                            f"{stiffness} N/m, damping {damping} N s/m, rate {rate_hz} Hz, "
-                            f"keep-alive {keepalive_ms} ms")
-    if not all(a < b for a, b in zip(lo, hi)) or max(map(abs, lo + hi)) > 10.0:
-        raise ProtocolError(f"HELLO_REPLY workspace {lo}..{hi} m is empty or absurd")
     try:
         name = body[_HELLO.size:].decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -191,14 +182,18 @@ class DiySerialDevice(LinkDevice):
         How long to repeat HELLO at open; covers the ~1.5 s an Arduino's bootloader needs
         after the port opens (default 2.5 s).
     retries : int
-        Repeats of a request whose answer arrived corrupted (default 2).
+        Repeats of a request whose answer arrived corrupted (default 2).  A bad frame of the
+        length of a STATE frame is taken for the damaged answer and the request is repeated
+        (the firmware answers a repeated sequence number again without a new tick); other bad
+        frames (line noise) are only counted.  A damaged answer after the last repeat, or more
+        than ``max_bad_frames`` bad frames, raises ProtocolError.
     max_speed_m_s : float
         Encoder-glitch bound (default 2 m/s).
     """
 
     def __init__(self, port: str, baud: Any = 1_000_000, timeout_ms: Any = 100.0,
                  handshake_timeout_s: Any = 2.5, retries: Any = 2, max_speed_m_s: Any = 2.0,
-                 **unknown: Any) -> None:
+                 max_bad_frames: Any = 16, **unknown: Any) -> None:
         if unknown:
             raise ValueError(f"unknown option(s) for a DIY serial device: {', '.join(sorted(unknown))}")
         super().__init__(f"DIY device on {port}",
@@ -207,13 +202,13 @@ class DiySerialDevice(LinkDevice):
         self.port = port
         self.handshake_timeout_s = option_float(handshake_timeout_s, "handshake_timeout_s")
         self.retries = int(option_float(retries, "retries", low=-1))
+        self.max_bad_frames = int(option_float(max_bad_frames, "max_bad_frames"))
         self._link = SerialLink(port, int(option_float(baud, "baud")))
         self._splitter = make_splitter()
         self._frames: deque[bytes] = deque()
         self._seq = 0
         self._request = b""
         self._request_seq = -1
-        self._clock: tuple[int, int] | None = None  # (last raw µs, wrap offset µs)
         self.last_status = 0
         self.hello: Hello | None = None
 
@@ -236,7 +231,7 @@ class DiySerialDevice(LinkDevice):
     def _connect(self) -> DeviceInfo:
         self._link.open()
         self._flush()
-        self._clock = None
+        self._reset_device_clock()
         deadline = time.monotonic() + self.handshake_timeout_s
         last_error = ""
         while time.monotonic() < deadline:
@@ -319,25 +314,17 @@ class DiySerialDevice(LinkDevice):
                     raise ProtocolError(f"{self.label}: {exc}") from None
                 self.stats["bad_frames"] += 1
                 bad.append(str(exc))
-                if resent >= self.retries:
+                looks_like_answer = len(frame) == STATE_FRAME_LEN
+                if len(bad) > self.max_bad_frames or (looks_like_answer and resent >= self.retries):
                     raise ProtocolError(f"{self.label}: {len(bad)} corrupted frame(s) while waiting for "
                                         f"the answer to request {self._request_seq}; last: {bad[-1]}") from None
-                resent += 1
-                self._link.write(self._request)
+                if looks_like_answer:
+                    resent += 1
+                    self._link.write(self._request)
                 continue
             self.last_status = state.status
             return DeviceState(t_s=self._device_time(state.t_us), position_m=state.position_m,
                                velocity_m_s=state.velocity_m_s, buttons=state.buttons)
-
-    def _device_time(self, t_us: int) -> float:
-        """Unwrap the device's 32-bit microsecond clock into seconds."""
-        if self._clock is None:
-            self._clock = (t_us, 0)
-        last, offset = self._clock
-        if t_us < last and last - t_us > 2 ** 31:
-            offset += 2 ** 32
-        self._clock = (t_us, offset)
-        return (t_us + offset) * 1e-6
 
 
 def _error_text(body: bytes) -> str:

@@ -95,7 +95,12 @@ class Inverse3Parser:
     header whose body did not decode.  Skipped bytes and heartbeats are counted.
     """
 
+    #: every frame kind; after the handshake the driver narrows :attr:`expect` to the state
+    #: exchange, so that a stray wake-up or configuration header in noise cannot swallow an answer
+    ALL = frozenset({STATE, DEVICE_ID, HEARTBEAT, CONFIG})
+
     def __init__(self) -> None:
+        self.expect = self.ALL
         self.buf = bytearray()
         self.garbage_bytes = 0
         self.heartbeats = 0
@@ -110,7 +115,10 @@ class Inverse3Parser:
         buf = self.buf
         while buf:
             head = buf[0]
-            if head == STATE:
+            if head not in self.expect:
+                self.garbage_bytes += 1
+                del buf[:1]
+            elif head == STATE:
                 if len(buf) < 25:
                     break
                 try:
@@ -230,6 +238,7 @@ class Inverse3Device(LinkDevice):
     def _connect(self) -> DeviceInfo:
         self._link.open()
         self._flush()
+        self._parser.expect = Inverse3Parser.ALL
         deadline = time.monotonic() + self.handshake_timeout_s
         identity = None
         while identity is None and time.monotonic() < deadline:
@@ -252,6 +261,7 @@ class Inverse3Device(LinkDevice):
             self._link.write(bytes([CONFIG, HANDEDNESS, 0x01, self.handedness]))
             self._await("handedness", time.monotonic() + max(self.timeout_s, 0.2))
         self._t0 = time.monotonic()
+        self._parser.expect = frozenset({STATE, HEARTBEAT})
         base = load_profile("inverse3")
         extra = {"port": self.port, "protocol": "inverse3", **identity,
                  "handedness": "left" if self.handedness == LEFT_HANDED else "right",

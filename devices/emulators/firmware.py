@@ -90,7 +90,6 @@ class FirmwareCore:
         self.watchdog_tripped = False
         self.clamped = False
         self.answers = 0
-        self.peak_force_after_fault = 0.0
 
     @property
     def applied_force(self) -> np.ndarray:
@@ -159,29 +158,33 @@ class ScriptedMechanism:
     """A stylus held by a compliant hand that follows a slow Lissajous path.
 
     Each ``read()`` advances time by one period ``1 / rate_hz``; the position is the path plus
-    the hand's give under the applied force, ``f / hand_stiffness_n_per_m`` (the hand yields
-    to the rendered force), so states react to forces and stay deterministic.
+    the hand's give under the applied force, which relaxes towards ``f / hand_stiffness_n_per_m``
+    with time constant ``hand_tau_s`` (the hand yields to the rendered force, as a hand does:
+    not in one tick), so states react to forces and stay deterministic.
     """
 
     def __init__(self, info: DeviceInfo, amplitude_m: float = 0.01, period_s: float = 2.0,
-                 hand_stiffness_n_per_m: float = 400.0) -> None:
+                 hand_stiffness_n_per_m: float = 400.0, hand_tau_s: float = 0.03) -> None:
         self.centre = info.workspace_centre_m
         self.dt = info.period_s
         self.amplitude_m = float(amplitude_m)
         self.omega = 2.0 * math.pi / float(period_s)
         self.hand_k = float(hand_stiffness_n_per_m)
+        self.alpha = min(1.0, self.dt / float(hand_tau_s))
         self.t = 0.0
         self.force = np.zeros(3)
+        self.give = np.zeros(3)
 
     def write_force(self, force_n) -> None:
         self.force = np.asarray(force_n, dtype=np.float64).copy()
 
     def read(self) -> DeviceState:
         self.t += self.dt
+        self.give += self.alpha * (self.force / self.hand_k - self.give)
         w, a, t = self.omega, self.amplitude_m, self.t
         path = np.array([a * math.sin(w * t), a * math.sin(2 * w * t) / 2, -a * (1 - math.cos(w * t)) / 2])
         vel = np.array([a * w * math.cos(w * t), a * w * math.cos(2 * w * t), -a * w * math.sin(w * t) / 2])
-        return DeviceState(t_s=self.t, position_m=self.centre + path + self.force / self.hand_k,
+        return DeviceState(t_s=self.t, position_m=self.centre + path + self.give,
                            velocity_m_s=vel)
 
 

@@ -1,0 +1,193 @@
+"""Every fault of issue 6, injected through the emulators, on all three drivers.
+
+The promise each test checks: a clear DeviceError (or a counted, recovered frame), never a
+crash, and never a force left standing on the device.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from devices.base import DeviceDisconnected, DeviceError, DeviceTimeout, ProtocolError
+from devices.guard import EncoderGlitch
+
+PUSH = np.array([0.0, 0.0, 1.0])
+
+
+def _exchanges(dev, n: int, force=PUSH) -> None:
+    for _ in range(n):
+        dev.read()
+        dev.write_force(force)
+
+
+def test_exchange_applies_the_commanded_force_and_close_zeroes_it(rig):
+    dev = rig.make()
+    with dev:
+        assert np.all(rig.emu.applied_force == 0)
+        _exchanges(dev, 5)
+        np.testing.assert_allclose(rig.emu.applied_force, PUSH, atol=1e-6)
+        state = dev.read()
+        assert state.position_m.shape == (3,) and np.all(np.isfinite(state.position_m))
+    assert np.all(rig.emu.applied_force == 0)
+    assert not dev.is_open
+
+
+def test_force_above_the_device_limit_is_clamped(rig):
+    with rig.make() as dev:
+        dev.read()
+        dev.write_force([0.0, 0.0, 100.0])
+        dev.read()
+        assert np.linalg.norm(rig.emu.applied_force) <= dev.info.max_force_n + 1e-5
+
+
+def test_bad_force_is_refused_with_value_error(rig):
+    with rig.make() as dev:
+        with pytest.raises(ValueError, match="force"):
+            dev.write_force([0.0, float("nan"), 0.0])
+        with pytest.raises(ValueError, match="force"):
+            dev.write_force([1.0, 2.0])
+
+
+def test_firmware_keepalive_drops_force_when_host_goes_silent(make_rig, rig):
+    quick = make_rig(rig.kind, keepalive_ms=40)
+    with quick.make() as dev:
+        _exchanges(dev, 3)
+        np.testing.assert_allclose(quick.emu.applied_force, PUSH, atol=1e-6)
+        time.sleep(0.25)
+        assert np.all(quick.emu.applied_force == 0)
+        dev.read()                       # the link itself is still fine
+
+
+def test_unplug_mid_run_stops_force_reports_and_reconnects(rig):
+    dev = rig.make()
+    dev.open()
+    _exchanges(dev, 5)
+    rig.emu.unplug()
+    with pytest.raises(DeviceDisconnected):
+        _exchanges(dev, 3)
+    assert not dev.is_open
+    assert np.all(dev.force_n == 0)
+    assert np.all(rig.emu.applied_force == 0)
+    with pytest.raises(DeviceDisconnected, match="not connected"):
+        dev.write_force(PUSH)            # no force goes out through a lost link
+    rig.emu.replug()
+    dev.reconnect(timeout_s=3.0)
+    assert np.all(rig.emu.applied_force == 0)
+    _exchanges(dev, 3)
+    np.testing.assert_allclose(rig.emu.applied_force, PUSH, atol=1e-6)
+    dev.close()
+    assert np.all(rig.emu.applied_force == 0)
+
+
+def test_reconnect_gives_up_with_disconnected_when_device_stays_away(rig):
+    dev = rig.make()
+    dev.open()
+    rig.emu.unplug()
+    with pytest.raises(DeviceDisconnected):
+        dev.reconnect(timeout_s=0.3, interval_s=0.05)
+
+
+def test_garbage_before_answers_is_skipped(rig):
+    with rig.make() as dev:
+        dev.read()
+        rig.emu.inject(garbage_replies=5, garbage_bytes=40, seed=3)
+        _exchanges(dev, 10)
+        np.testing.assert_allclose(rig.emu.applied_force, PUSH, atol=1e-6)
+        assert dev.stats["bad_frames"] + dev.stats["skipped_frames"] > 0 or rig.kind == "inverse3"
+
+
+def test_one_corrupted_answer_is_retried_and_counted(rig):
+    with rig.make() as dev:
+        _exchanges(dev, 2)
+        rig.emu.inject(corrupt_replies=1)
+        _exchanges(dev, 3)
+        assert dev.stats["bad_frames"] == 1
+        np.testing.assert_allclose(rig.emu.applied_force, PUSH, atol=1e-6)
+
+
+def test_persistently_corrupted_answers_raise_protocol_error_with_zero_force(rig):
+    with rig.make() as dev:
+        _exchanges(dev, 2)
+        rig.emu.inject(corrupt_replies=1000)
+        with pytest.raises(ProtocolError, match="corrupted|invalid|bad"):
+            _exchanges(dev, 3)
+        assert np.all(rig.emu.applied_force == 0)
+        rig.emu.inject(corrupt_replies=0)
+        _exchanges(dev, 2)               # and the link recovers
+
+
+def test_truncated_answer_is_a_clear_error_or_recovered_never_standing_force(rig):
+    with rig.make(timeout_ms=80) as dev:
+        _exchanges(dev, 2)
+        rig.emu.inject(truncate_replies=1)
+        if rig.kind == "hid":            # a short report is dropped; the next one is read
+            _exchanges(dev, 2)
+            assert dev.stats["bad_frames"] == 1
+        else:                            # a frame cut short never completes: the answer is late
+            with pytest.raises(DeviceTimeout, match="no (answer|state)"):
+                _exchanges(dev, 2)
+            assert np.all(rig.emu.applied_force == 0)
+        _exchanges(dev, 3)
+        np.testing.assert_allclose(rig.emu.applied_force, PUSH, atol=1e-6)
+
+
+def test_late_answer_times_out_zeroes_force_and_is_not_taken_for_a_later_one(rig):
+    with rig.make(timeout_ms=60) as dev:
+        _exchanges(dev, 3)
+        rig.emu.inject(delay_s=0.3)
+        with pytest.raises(DeviceTimeout):
+            _exchanges(dev, 2)
+        assert np.all(rig.emu.applied_force == 0)
+        rig.emu.inject(delay_s=0.0)
+        time.sleep(0.4)                  # the late answers arrive now
+        before = rig.emu.core.answers
+        state = dev.read()
+        dev.write_force(PUSH)
+        dev.read()
+        assert rig.emu.core.answers > before
+        assert np.all(np.isfinite(state.position_m))
+
+
+def test_device_that_never_answers_the_handshake_gives_a_clear_timeout(rig):
+    rig.emu.inject(no_handshake=True)
+    dev = rig.make()
+    with pytest.raises(DeviceTimeout, match="HELLO|wake-up|DESCRIPTION"):
+        dev.open()
+    assert not dev.is_open
+    assert np.all(rig.emu.applied_force == 0)
+
+
+def test_encoder_glitch_is_rejected_and_zeroes_the_force(rig):
+    with rig.make() as dev:
+        _exchanges(dev, 3)
+        good = dev.read()
+        rig.emu.inject(glitch_samples=1, glitch_offset_m=(0.03, 0.0, 0.0))
+        dev.write_force(PUSH)
+        with pytest.raises(EncoderGlitch, match="jumped"):
+            dev.read()
+        assert np.all(rig.emu.applied_force == 0)
+        assert dev.stats["glitches"] == 1
+        after = dev.read()
+        assert np.linalg.norm(after.position_m - good.position_m) < 0.01
+
+
+def test_heartbeat_frames_between_answers_are_skipped(rig):
+    with rig.make() as dev:
+        rig.emu.inject(heartbeat_every=1)
+        _exchanges(dev, 20)
+        np.testing.assert_allclose(rig.emu.applied_force, PUSH, atol=1e-6)
+        if rig.kind == "inverse3":
+            assert dev._parser.heartbeats >= 19
+        else:
+            assert dev.stats["skipped_frames"] >= 19
+
+
+def test_every_failure_is_a_device_error(rig):
+    dev = rig.make()
+    with pytest.raises(DeviceError):
+        dev.read()                       # not open
+    with pytest.raises(DeviceError):
+        dev.info if rig.kind != "inverse3" else dev.read()

@@ -176,7 +176,8 @@ def unpack_f32(data: bytes, count: int, what: str, allow_nan: bool = False) -> n
     """
     if len(data) != 4 * count:
         raise ProtocolError(f"{what}: expected {4 * count} bytes of float32, got {len(data)}")
-    arr = np.frombuffer(data, dtype="<f4").astype(np.float64)
+    with np.errstate(invalid="ignore"):     # signalling NaNs warn on the cast
+        arr = np.frombuffer(data, dtype="<f4").astype(np.float64)
     bad = np.isinf(arr) if allow_nan else ~np.isfinite(arr)
     if bad.any():
         raise ProtocolError(f"{what}: non-finite value {arr[bad][0]!r}")

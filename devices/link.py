@@ -135,7 +135,13 @@ class LinkDevice(HapticDevice):
         self._resync = False
         self._force = np.zeros(3)
         try:
-            self._exchange_force(np.zeros(3))
+            if self.answers_force:
+                # the handshake zeroed the force (protocol rule); a state request keeps a
+                # lockstep mechanism in step with a direct run: read() first, then forces
+                self._send_poll()
+                self._pending = True
+            else:
+                self._exchange_force(np.zeros(3))
         except DeviceError as exc:
             self._fail(exc)
             raise

@@ -122,7 +122,10 @@ class Inverse3Parser:
                 if len(buf) < 25:
                     break
                 try:
-                    out.append(("state", decode_state_body(bytes(buf[1:25]))))
+                    value = decode_state_body(bytes(buf[1:25]))
+                    if len(buf) > 25 and buf[25] not in self.expect:
+                        raise ProtocolError("state frame not followed by a frame header (a stray 0x2B)")
+                    out.append(("state", value))
                     del buf[:25]
                 except ProtocolError as exc:
                     out.append(("invalid", str(exc)))
@@ -239,6 +242,7 @@ class Inverse3Device(LinkDevice):
         self._link.open()
         self._flush()
         self._parser.expect = Inverse3Parser.ALL
+        self._last_force_native = np.zeros(3)
         deadline = time.monotonic() + self.handshake_timeout_s
         identity = None
         while identity is None and time.monotonic() < deadline:
@@ -274,12 +278,20 @@ class Inverse3Device(LinkDevice):
         self._parser.clear()
 
     def _send_force(self, force_n: np.ndarray) -> None:
-        native = frame_matrix(self.handedness).T @ force_n
-        self._last_force_native = native
-        self._link.write(bytes([FORCE]) + pack_f32(native))
+        self._last_force_native = frame_matrix(self.handedness).T @ force_n
+        self._send_poll()
 
     def _send_poll(self) -> None:
-        """The Inverse3 has no pure state request: repeat the standing force to get a state."""
+        """Send the standing force (the Inverse3 has no pure state request).
+
+        States still buffered before a request are stale (one request, one answer; a repeated
+        request may have drawn a second one): they are dropped so that no later exchange
+        takes an old answer for its own.
+        """
+        for kind, _ in self._parser.feed(self._link.read(0.0)) + self._messages:
+            if kind == "state":
+                self.stats["stale_answers"] += 1
+        self._messages.clear()
         self._link.write(bytes([FORCE]) + pack_f32(self._last_force_native))
 
     def _flush(self) -> None:

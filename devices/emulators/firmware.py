@@ -132,9 +132,10 @@ class FirmwareCore:
                 self.watchdog_tripped = True
 
     def zero_force(self) -> None:
+        """Motors off.  The mechanism hears of forces only through host commands (each one a
+        tick of a lockstep mechanism), so it is not called here."""
         with self.lock:
             self._force = np.zeros(3)
-            self.mechanism.write_force(self._force)
 
     def power_off(self) -> None:
         """Unplugged: the motors lose power."""

@@ -15,6 +15,7 @@ from typing import Sequence
 
 #: command name -> (module under palpation.commands, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
+    "devices": ("devices", "list connected haptic devices (serial ports, HID) and how to open them"),
 }
 
 RUN_MODULE = "run"

@@ -16,6 +16,7 @@ __all__ = ["open_device", "SCHEMES", "UnknownDeviceURI"]
 
 #: scheme -> "module:function" of its opener.
 SCHEMES: dict[str, str] = {
+    "sim": "devices.sim:open_sim",
 }
 
 

@@ -1,0 +1,414 @@
+"""A simulated stylus: device dynamics, a hand that holds it, and scripted strokes.
+
+The device knows nothing of skin or rendering (``devices`` never imports ``palpation``): it
+integrates the forces it is given and a scripted hand moves it.  Each ``write_force`` holds
+the commanded force for one servo period (zero-order hold, as a real device's amplifier does)
+and advances the simulation by that period, so a simulated run is exactly as long as its
+number of ticks, whatever the wall clock does.  Everything is deterministic from ``seed``.
+
+Model (device frame, SI)
+------------------------
+* **Mechanism**: a point mass ``mass_kg`` with viscous damping ``physical_damping`` (from the
+  profile: it is what makes a sampled wall passive) and Coulomb friction ``friction_n``
+  (smoothed below 1 mm/s), integrated with semi-implicit Euler in ``substeps`` per period.
+* **Hand**: laterally a spring-damper (``hand_stiffness``, ``hand_damping``) pulling the
+  stylus toward the scripted target; vertically the same spring, but its force is limited to
+  ``[-force_n, +lift_force_n]``, so when the target lies below the surface the hand presses
+  with ``force_n`` newtons -- a force-controlled press, as people do.  Hand damping acts
+  on the absolute vertical velocity (the arm's own damping).  A physiological tremor (three
+  sinusoids of 8-12 Hz, ``tremor_m`` amplitude, phases from ``seed``) is added to the target.
+* **Encoder**: positions are quantised to ``encoder_resolution_m``; the reported velocity is
+  the finite difference of quantised positions through a first-order low-pass
+  (``velocity_cutoff_hz``), as device drivers do.
+
+Strokes (:class:`Stroke`)
+-------------------------
+Every stroke is a closed cycle: *approach* (hover above the start point, then the target
+descends to ``press_z_m``), *work* (the target moves along the path at ``speed_m_s``),
+*lift-off* (the target rises back to the hover height and waits there).
+
+* ``raster``: ``lines`` parallel lines along x over ``region_m`` (boustrophedon, staying
+  in contact between lines);
+* ``line``: one line along x through the region's centre;
+* ``press``: press at the region's centre, hold ``hold_s``, release.
+
+URIs: ``sim:raster``, ``sim:line``, ``sim:press``, optionally with parameters as a query,
+e.g. ``sim:press?force_n=2&hold_s=1.5`` (keywords of :func:`open_sim`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from devices.base import DeviceDisconnected, DeviceInfo, DeviceState, HapticDevice, load_profile
+
+__all__ = ["Stroke", "SimulatedStylus", "HandParams", "open_sim", "STROKES"]
+
+STROKES = ("raster", "line", "press")
+
+
+@dataclass(frozen=True)
+class Stroke:
+    """A scripted stroke in the device frame (see the module docstring).
+
+    Parameters
+    ----------
+    kind : "raster" | "line" | "press"
+    region_m : (x0, y0, x1, y1)
+        Box the path covers, device frame, metres.
+    contact_z_m : float
+        Highest surface point along the path (the hand hovers ``hover_m`` above it).
+    press_z_m : float
+        Where the hand's vertical target goes during the work phase; must lie below the lowest
+        surface point by more than ``force_n / hand_stiffness`` so that the press saturates.
+    speed_m_s : float
+        Speed of the target along the path, device frame.
+    lines : int
+        Raster lines.
+    hold_s : float
+        Press: how long the press is held.
+    work_s : float or None
+        Cap on the work phase's duration (the stroke lifts off where it is when it runs out).
+    approach_s, lift_s, hover_s : float
+        Durations of the descent, the rise and the still hover before the descent and after
+        the rise.
+    """
+
+    kind: str = "raster"
+    region_m: tuple[float, float, float, float] = (-0.02, -0.02, 0.02, 0.02)
+    contact_z_m: float = 0.0
+    press_z_m: float = -0.01
+    speed_m_s: float = 0.04
+    lines: int = 5
+    hold_s: float = 1.0
+    work_s: float | None = None
+    hover_m: float = 0.004
+    approach_s: float = 0.6
+    lift_s: float = 0.4
+    hover_s: float = 0.3
+
+    def __post_init__(self) -> None:
+        if self.kind not in STROKES:
+            raise ValueError(f"stroke must be one of {', '.join(STROKES)}, got {self.kind!r}")
+        x0, y0, x1, y1 = (float(v) for v in self.region_m)
+        if not (x1 > x0 and y1 >= y0):
+            raise ValueError(f"stroke region_m must be (x0, y0, x1, y1) with x1 > x0, y1 >= y0, got {self.region_m!r}")
+        if not (math.isfinite(self.speed_m_s) and self.speed_m_s > 0):
+            raise ValueError(f"stroke speed must be positive, got {self.speed_m_s!r} m/s")
+        if not (isinstance(self.lines, int) and self.lines >= 1):
+            raise ValueError(f"stroke lines must be an integer >= 1, got {self.lines!r}")
+        if not self.press_z_m < self.contact_z_m:
+            raise ValueError(f"stroke press_z_m ({self.press_z_m}) must lie below contact_z_m ({self.contact_z_m})")
+        for name in ("hold_s", "approach_s", "lift_s", "hover_s", "hover_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"stroke {name} must be positive, got {value!r}")
+        if self.work_s is not None and not (math.isfinite(self.work_s) and self.work_s > 0):
+            raise ValueError(f"stroke work_s must be positive, got {self.work_s!r}")
+
+    def path_xy(self) -> list[tuple[float, float]]:
+        """Waypoints of the work phase (device frame, metres)."""
+        x0, y0, x1, y1 = self.region_m
+        if self.kind == "press":
+            return [((x0 + x1) / 2, (y0 + y1) / 2)]
+        if self.kind == "line":
+            yc = (y0 + y1) / 2
+            return [(x0, yc), (x1, yc)]
+        points = []
+        ys = [y0] if self.lines == 1 else [y0 + (y1 - y0) * k / (self.lines - 1) for k in range(self.lines)]
+        for k, y in enumerate(ys):
+            xs = (x0, x1) if k % 2 == 0 else (x1, x0)
+            points += [(xs[0], y), (xs[1], y)]
+        return points
+
+    def schedule(self) -> "_Schedule":
+        """Target trajectory as piecewise-linear segments (times in seconds from the start)."""
+        hover_z = self.contact_z_m + self.hover_m
+        path = self.path_xy()
+        knots: list[tuple[float, float, float, float]] = []  # (t, x, y, z)
+        t = 0.0
+        x, y = path[0]
+        knots.append((t, x, y, hover_z))
+        t += self.hover_s
+        knots.append((t, x, y, hover_z))
+        t += self.approach_s
+        knots.append((t, x, y, self.press_z_m))
+        work_start = t
+        if self.kind == "press":
+            t += self.hold_s
+            knots.append((t, x, y, self.press_z_m))
+        else:
+            budget = math.inf if self.work_s is None else self.work_s
+            for nx, ny in path[1:]:
+                seg = math.hypot(nx - x, ny - y) / self.speed_m_s
+                if t + seg - work_start > budget:
+                    f = (budget - (t - work_start)) / seg
+                    x, y = x + (nx - x) * f, y + (ny - y) * f
+                    t = work_start + budget
+                    knots.append((t, x, y, self.press_z_m))
+                    break
+                t += seg
+                x, y = nx, ny
+                knots.append((t, x, y, self.press_z_m))
+        work_end = t
+        t += self.lift_s
+        knots.append((t, x, y, hover_z))
+        t += self.hover_s
+        knots.append((t, x, y, hover_z))
+        return _Schedule(knots, work_start, work_end)
+
+
+class _Schedule:
+    """Piecewise-linear target with a moving segment pointer (cheap per tick)."""
+
+    def __init__(self, knots: list[tuple[float, float, float, float]], work_start_s: float, work_end_s: float):
+        self.knots = knots
+        self.duration_s = knots[-1][0]
+        self.work_start_s = work_start_s
+        self.work_end_s = work_end_s
+        self._k = 0
+
+    def at(self, t: float) -> tuple[float, float, float, float, float, float]:
+        """Target (x, y, z) and its velocity at time ``t``."""
+        knots = self.knots
+        k = self._k
+        if t < knots[k][0]:
+            k = 0
+        while k < len(knots) - 2 and t >= knots[k + 1][0]:
+            k += 1
+        self._k = k
+        t0, x0, y0, z0 = knots[k]
+        t1, x1, y1, z1 = knots[k + 1]
+        span = t1 - t0
+        if span <= 0.0 or t >= t1:
+            return x1, y1, z1, 0.0, 0.0, 0.0
+        f = (t - t0) / span if t > t0 else 0.0
+        vx, vy, vz = (x1 - x0) / span, (y1 - y0) / span, (z1 - z0) / span
+        return x0 + (x1 - x0) * f, y0 + (y1 - y0) * f, z0 + (z1 - z0) * f, vx, vy, vz
+
+
+@dataclass(frozen=True)
+class HandParams:
+    """The simulated hand and mechanism (see the module docstring); SI units."""
+
+    mass_kg: float = 0.1
+    friction_n: float = 0.04
+    hand_stiffness_n_per_m: float = 300.0
+    hand_damping_n_s_per_m: float = 6.0
+    force_n: float = 1.0
+    lift_force_n: float = 2.0
+    tremor_m: float = 15e-6
+    velocity_cutoff_hz: float = 150.0
+    substeps: int = 4
+
+    def __post_init__(self) -> None:
+        for name in ("mass_kg", "hand_stiffness_n_per_m", "force_n", "lift_force_n", "velocity_cutoff_hz"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"simulated hand {name} must be positive, got {value!r}")
+        for name in ("friction_n", "hand_damping_n_s_per_m", "tremor_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"simulated hand {name} must be >= 0, got {value!r}")
+        if not (isinstance(self.substeps, int) and self.substeps >= 1):
+            raise ValueError(f"simulated hand substeps must be an integer >= 1, got {self.substeps!r}")
+
+
+class SimulatedStylus(HapticDevice):
+    """A stylus in a simulated hand following a :class:`Stroke` (see the module docstring).
+
+    Attributes of interest to tests and tools: ``t_s`` (simulation time), ``last_force_n``
+    (the force currently held), ``finished`` (the stroke's cycle is complete),
+    ``schedule`` (the target trajectory), ``true_position_m`` (unquantised).
+    """
+
+    def __init__(self, stroke: Stroke | None = None, hand: HandParams | None = None,
+                 info: DeviceInfo | None = None, seed: int = 0):
+        self.stroke = stroke or Stroke()
+        self.hand = hand or HandParams()
+        self._info = info or load_profile("sim")
+        self.seed = int(seed)
+        self.schedule = self.stroke.schedule()
+        rng = np.random.default_rng(self.seed)
+        # Tremor: per axis three sinusoids, 8-12 Hz, random phases; total amplitude tremor_m.
+        self._tremor = [
+            [(float(rng.uniform(8.0, 12.0)) * 2 * math.pi, float(rng.uniform(0, 2 * math.pi))) for _ in range(3)]
+            for _ in range(3)
+        ]
+        self._is_open = False
+        self._reset()
+
+    @property
+    def info(self) -> DeviceInfo:
+        return self._info
+
+    @property
+    def period_s(self) -> float:
+        """Simulation step per ``write_force`` (the profile's nominal period)."""
+        return self._info.period_s
+
+    @property
+    def finished(self) -> bool:
+        """Whether the stroke (approach, work, lift-off, hover) is over."""
+        return self.t_s >= self.schedule.duration_s
+
+    @property
+    def true_position_m(self) -> np.ndarray:
+        """Exact (unquantised) stylus position, metres."""
+        return np.array(self._x)
+
+    def _reset(self) -> None:
+        tx, ty, tz, *_ = self.schedule.at(0.0)
+        self.t_s = 0.0
+        self._x = [tx, ty, tz]
+        self._v = [0.0, 0.0, 0.0]
+        self._f = (0.0, 0.0, 0.0)
+        self.last_force_n = np.zeros(3)
+        self._qx = self._quantise(self._x)
+        self._vel_est = [0.0, 0.0, 0.0]
+
+    def _quantise(self, x: list[float]) -> list[float]:
+        res = self._info.encoder_resolution_m
+        if res <= 0:
+            return list(x)
+        return [round(c / res) * res for c in x]
+
+    def open(self) -> None:
+        """Start at the stroke's beginning with zero force (re-opening restarts the stroke)."""
+        if not self._is_open:
+            self.schedule = self.stroke.schedule()
+            self._reset()
+            self._is_open = True
+
+    def close(self) -> None:
+        """Zero the force and close; idempotent."""
+        self._f = (0.0, 0.0, 0.0)
+        self.last_force_n = np.zeros(3)
+        self._is_open = False
+
+    def _check_open(self) -> None:
+        if not self._is_open:
+            raise DeviceDisconnected(f"{self._info.name}: device is not open")
+
+    def read(self) -> DeviceState:
+        """The quantised position and the driver-style velocity estimate at ``t_s``."""
+        self._check_open()
+        return DeviceState(self.t_s, np.array(self._qx), np.array(self._vel_est), 0)
+
+    def write_force(self, force_n: np.ndarray) -> None:
+        """Hold ``force_n`` (3,) for one period and advance the simulation by it.
+
+        A non-finite force is refused (``ValueError``) and the held force becomes zero.
+        """
+        self._check_open()
+        fx, fy, fz = (float(c) for c in np.asarray(force_n, dtype=np.float64).reshape(3))
+        if not (math.isfinite(fx) and math.isfinite(fy) and math.isfinite(fz)):
+            self._f = (0.0, 0.0, 0.0)
+            self.last_force_n = np.zeros(3)
+            raise ValueError(f"{self._info.name}: refusing a non-finite force {(fx, fy, fz)!r}")
+        self._f = (fx, fy, fz)
+        self.last_force_n = np.array(self._f)
+        self._advance(self.period_s)
+
+    def _hand_force(self, t: float, x: list[float], v: list[float]) -> tuple[float, float, float]:
+        hp = self.hand
+        tx, ty, tz, tvx, tvy, tvz = self.schedule.at(t)
+        if hp.tremor_m > 0:
+            amp = hp.tremor_m / 3.0
+            tr = [sum(math.sin(w * t + ph) for w, ph in axis) * amp for axis in self._tremor]
+            tx += tr[0]
+            ty += tr[1]
+            tz += tr[2]
+        k, b = hp.hand_stiffness_n_per_m, hp.hand_damping_n_s_per_m
+        hx = k * (tx - x[0]) + b * (tvx - v[0])
+        hy = k * (ty - x[1]) + b * (tvy - v[1])
+        hz = k * (tz - x[2])
+        if hz < -hp.force_n:
+            hz = -hp.force_n
+        elif hz > hp.lift_force_n:
+            hz = hp.lift_force_n
+        hz -= b * v[2]
+        return hx, hy, hz
+
+    def _advance(self, dt: float) -> None:
+        hp = self.hand
+        n = hp.substeps
+        h = dt / n
+        m = hp.mass_kg
+        b = self._info.physical_damping_n_s_per_m
+        fc = hp.friction_n
+        x, v = self._x, self._v
+        fx, fy, fz = self._f
+        t = self.t_s
+        for _ in range(n):
+            hx, hy, hz = self._hand_force(t, x, v)
+            speed = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+            fric = fc / math.sqrt(speed * speed + 1e-6)  # Coulomb, smoothed below 1 mm/s
+            ax = (fx + hx - (b + fric) * v[0]) / m
+            ay = (fy + hy - (b + fric) * v[1]) / m
+            az = (fz + hz - (b + fric) * v[2]) / m
+            v[0] += ax * h
+            v[1] += ay * h
+            v[2] += az * h
+            x[0] += v[0] * h
+            x[1] += v[1] * h
+            x[2] += v[2] * h
+            t += h
+        self.t_s = t
+        q = self._quantise(x)
+        alpha = 1.0 - math.exp(-2 * math.pi * hp.velocity_cutoff_hz * dt)
+        for i in range(3):
+            raw = (q[i] - self._qx[i]) / dt
+            self._vel_est[i] += alpha * (raw - self._vel_est[i])
+        self._qx = q
+
+
+def _parse_query(rest: str) -> tuple[str, dict[str, float | int]]:
+    kind, _, query = rest.partition("?")
+    options: dict[str, float | int] = {}
+    if query:
+        for item in query.split("&"):
+            key, sep, value = item.partition("=")
+            if not sep or not key:
+                raise ValueError(f"sim URI parameter {item!r} must look like key=value")
+            try:
+                options[key] = int(value) if key in ("lines", "seed") else float(value)
+            except ValueError:
+                raise ValueError(f"sim URI parameter {key}={value!r} is not a number") from None
+    return kind, options
+
+
+_STROKE_KEYS = {"region_m", "contact_z_m", "press_z_m", "speed_m_s", "lines", "hold_s", "work_s",
+                "hover_m", "approach_s", "lift_s", "hover_s"}
+_HAND_KEYS = set(HandParams.__dataclass_fields__)
+
+
+def open_sim(rest: str, **options) -> SimulatedStylus:
+    """Opener of ``sim:<stroke>[?key=value&...]`` for :func:`devices.registry.open_device`.
+
+    Keywords (also accepted in the query): the fields of :class:`Stroke` (``speed_m_s``,
+    ``lines``, ``hold_s``, ``work_s``, ``region_m``, ``contact_z_m``, ``press_z_m``, ...), of
+    :class:`HandParams` (``force_n``, ``tremor_m``, ...), ``seed`` and ``profile`` (a profile
+    name, default ``"sim"``).  Without a region the stroke covers the central 40 % of the
+    workspace at the workspace centre's height.
+    """
+    kind, query = _parse_query(rest or "raster")
+    merged: dict = {**query, **options}
+    unknown = set(merged) - _STROKE_KEYS - _HAND_KEYS - {"seed", "profile"}
+    if unknown:
+        raise ValueError(f"unknown sim option(s) {', '.join(sorted(unknown))} in sim:{rest}")
+    info = load_profile(str(merged.pop("profile", "sim")))
+    seed = int(merged.pop("seed", 0))
+    hand = HandParams(**{k: merged.pop(k) for k in list(merged) if k in _HAND_KEYS})
+    lo, hi = np.asarray(info.workspace_min_m), np.asarray(info.workspace_max_m)
+    centre, half = (lo + hi) / 2, (hi - lo) * 0.2
+    merged.setdefault("region_m", (centre[0] - half[0], centre[1] - half[1], centre[0] + half[0], centre[1] + half[1]))
+    merged.setdefault("contact_z_m", float(centre[2]))
+    merged.setdefault("press_z_m", merged["contact_z_m"] - 2.0 * hand.force_n / hand.hand_stiffness_n_per_m - 0.002)
+    if "lines" in merged:
+        merged["lines"] = int(merged["lines"])
+    stroke = Stroke(kind=kind, **merged)
+    return SimulatedStylus(stroke, hand, info, seed)

@@ -1,0 +1,219 @@
+"""``palpate --sim`` / ``palpate --device URI``: run the 1 kHz loop on a heightfield and report.
+
+``palpate --sim`` with no other argument: a raster stroke of the simulated stylus over the
+bundled skin heightfield on the simulated clock; writes ``trace.npz``, ``trace.csv``,
+``force_trace.png`` and ``summary.json`` into ``palpation-out/`` (``--out DIR``) and prints a
+short summary.  Speeds and forces of a stroke are given over the skin, in the heightfield's
+frame; stiffness is in the device frame (it is checked against the device's profile).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import warnings
+from pathlib import Path
+
+__all__ = ["add_arguments", "run", "build_session", "STROKE_OVERHEAD_S"]
+
+#: Time of a stroke outside its work phase (hover, approach, lift-off, hover), seconds.
+STROKE_OVERHEAD_S = 0.3 + 0.6 + 0.4 + 0.3
+#: Fraction of the patch (per side) a raster or line covers, centred.
+COVER_FRACTION = 0.7
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of the run command."""
+    src = parser.add_mutually_exclusive_group()
+    src.add_argument("--sim", action="store_true", help="simulated stylus (the default)")
+    src.add_argument("--device", metavar="URI", help="device URI, e.g. sim:press, serial:/dev/ttyACM0, hid:1234:5678")
+    parser.add_argument("--heightfield", metavar="FILE.npz", help="heightfield to touch (default: bundled skin sample)")
+    parser.add_argument("--stroke", choices=("raster", "line", "press"), default="raster",
+                        help="scripted stroke of the simulated stylus (default raster)")
+    parser.add_argument("--speed-mm-s", type=float, default=10.0, help="stroke speed over the skin, mm/s (default 10)")
+    parser.add_argument("--force-n", type=float, default=1.0, help="pressing force of the hand, N (default 1)")
+    parser.add_argument("--duration-s", type=float, default=None,
+                        help="run length, s (sim: caps the stroke, which still lifts off; devices: default 10)")
+    parser.add_argument("--lines", type=int, default=5, help="raster lines (default 5)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the simulated hand (default 0)")
+    parser.add_argument("--realtime", action="store_true", help="pace at 1 kHz on the real clock")
+    parser.add_argument("--stiffness-n-per-mm", type=float, default=0.8, help="contact stiffness, N/mm (default 0.8)")
+    parser.add_argument("--damping-n-s-per-m", type=float, default=0.3, help="normal damping in contact, N s/m (default 0.3)")
+    parser.add_argument("--friction", default="0.35,0.25", metavar="MU_S[,MU_K]",
+                        help="Coulomb friction: static[,kinetic] (default 0.35,0.25; one value: kinetic = 0.7 x static)")
+    parser.add_argument("--scale", type=float, default=None, help="skin -> device magnification (default 4)")
+    parser.add_argument("--height-gain", type=float, default=None, help="extra height exaggeration (default 1)")
+    parser.add_argument("--bandlimit-um", type=float, default=30.0, help="tip band-limit of the surface, µm on the skin (default 30)")
+    parser.add_argument("--denoise", choices=("wiener", "none"), default="wiener", help="surface noise rejection (default wiener)")
+    parser.add_argument("--out", default="palpation-out", metavar="DIR", help="output folder (default palpation-out/)")
+    parser.add_argument("--no-plot", action="store_true", help="skip force_trace.png")
+
+
+def _friction(text: str) -> tuple[float, float]:
+    try:
+        values = [float(v) for v in str(text).split(",")]
+    except ValueError:
+        raise ValueError(f"--friction must be MU_S or MU_S,MU_K, got {text!r}") from None
+    if len(values) == 1:
+        values.append(0.7 * values[0])
+    if len(values) != 2 or not all(math.isfinite(v) and v >= 0 for v in values):
+        raise ValueError(f"--friction must be one or two coefficients >= 0, got {text!r}")
+    if values[1] > values[0]:
+        raise ValueError(f"--friction: kinetic {values[1]} must not exceed static {values[0]}")
+    return values[0], values[1]
+
+
+def _positive(name: str, value: float | None) -> None:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be positive, got {value!r}")
+
+
+def build_session(args: argparse.Namespace):
+    """Heightfield, scene, surface, device and parameters from the command line.
+
+    Returns a dict with keys ``heightfield``, ``scene``, ``surface``, ``device``,
+    ``render_params``, ``duration_s``, ``warnings``.
+    """
+    from depth.heightfield import load_heightfield
+    from devices.registry import open_device
+    from palpation.render import RenderParams, check_params
+    from palpation.samples import sample_heightfield_path
+    from palpation.scene import DEFAULT_HEIGHT_GAIN, DEFAULT_SCALE, build_surface, place_heightfield
+    from palpation.surface import SurfaceParams
+
+    for name in ("speed_mm_s", "force_n", "duration_s", "stiffness_n_per_mm", "scale", "height_gain"):
+        _positive("--" + name.replace("_", "-"), getattr(args, name))
+    if args.lines < 1:
+        raise ValueError(f"--lines must be >= 1, got {args.lines}")
+    if not (math.isfinite(args.bandlimit_um) and args.bandlimit_um >= 0):
+        raise ValueError(f"--bandlimit-um must be >= 0, got {args.bandlimit_um!r}")
+    mu_s, mu_k = _friction(args.friction)
+    hf_path = Path(args.heightfield) if args.heightfield else sample_heightfield_path()
+    hf = load_heightfield(hf_path)
+    uri = args.device or f"sim:{args.stroke}"
+    is_sim = uri.split(":", 1)[0] == "sim"
+    device_options: dict = {}
+    device = open_device(uri) if not is_sim else None
+    if is_sim:
+        from devices.sim import _parse_query
+
+        kind, query = _parse_query(uri.split(":", 1)[1] or args.stroke)
+        from devices.base import load_profile
+
+        info = load_profile(str(query.get("profile", "sim")))
+    else:
+        info = device.info
+    scene = place_heightfield(hf, info, scale=args.scale or DEFAULT_SCALE,
+                              height_gain=args.height_gain or DEFAULT_HEIGHT_GAIN)
+    surface = build_surface(hf, scene, SurfaceParams(bandlimit_m=args.bandlimit_um * 1e-6, denoise=args.denoise))
+    params = RenderParams(stiffness_n_per_m=args.stiffness_n_per_mm * 1e3, damping_n_s_per_m=args.damping_n_s_per_m,
+                          mu_static=mu_s, mu_kinetic=mu_k)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        messages = check_params(params, info)
+    duration = args.duration_s
+    if is_sim:
+        height_m, width_m = hf.extent_m
+        mx, my = (1 - COVER_FRACTION) / 2 * width_m, (1 - COVER_FRACTION) / 2 * height_m
+        lo = scene.to_device([mx, my, 0.0])
+        hi = scene.to_device([width_m - mx, height_m - my, 0.0])
+        hand_k = 300.0
+        device_options = {
+            "region_m": (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])),
+            "contact_z_m": surface.max_height,
+            "press_z_m": surface.min_height - 2.0 * args.force_n / hand_k - 0.001,
+            "speed_m_s": args.speed_mm_s * 1e-3 * scene.scale,
+            "force_n": args.force_n,
+            "lines": args.lines,
+            "seed": args.seed,
+        }
+        if duration is not None:
+            if duration <= STROKE_OVERHEAD_S:
+                raise ValueError(f"--duration-s must exceed {STROKE_OVERHEAD_S:g} s (approach and lift-off), got {duration:g}")
+            device_options["work_s"] = duration - STROKE_OVERHEAD_S
+            if kind == "press":
+                device_options["hold_s"] = duration - STROKE_OVERHEAD_S
+        device_options.update(query)  # explicit URI parameters win
+        from devices.sim import open_sim
+
+        device = open_sim(uri.split(":", 1)[1] or args.stroke, **{k: v for k, v in device_options.items() if k not in query})
+    elif duration is None:
+        duration = 10.0
+    return {
+        "heightfield": hf, "heightfield_path": hf_path, "scene": scene, "surface": surface, "device": device,
+        "render_params": params, "duration_s": duration, "warnings": messages, "uri": uri, "is_sim": is_sim,
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the loop, save the outputs, print the summary."""
+    from palpation.metrics import summarise
+    from palpation.servo import RealTimeClock, ServoLoop, SimulatedClock
+    from palpation.trace import TraceRecorder, plot_trace, save_trace
+
+    session = build_session(args)
+    for message in session["warnings"]:
+        print(f"palpate: warning: {message}", file=sys.stderr)
+    device = session["device"]
+    scene = session["scene"]
+    out_dir = Path(args.out)
+    realtime = bool(args.realtime or not session["is_sim"])
+    period = device.info.period_s
+    expected = getattr(getattr(device, "schedule", None), "duration_s", session["duration_s"] or 10.0)
+    recorder = TraceRecorder(capacity=int(expected / period) + 16, metadata={
+        "device": device.info.name, "uri": session["uri"], "period_s": period, "scene": scene.as_dict(),
+        "render_params": vars(session["render_params"]), "heightfield": str(session["heightfield_path"]),
+        "seed": args.seed, "stroke": args.stroke, "speed_mm_s": args.speed_mm_s, "force_n": args.force_n,
+        "realtime": realtime,
+    })
+    interrupted = False
+    with device:
+        loop = ServoLoop(device, session["surface"], session["render_params"], scene=scene, recorder=recorder)
+        clock = RealTimeClock(period) if realtime else SimulatedClock(period)
+        try:
+            result = loop.run(clock, duration_s=session["duration_s"])
+        except KeyboardInterrupt:
+            interrupted = True
+            result = None
+    trace = recorder.trace()
+    hf = session["heightfield"]
+    summary = summarise(trace, hf, scene)
+    summary.update({
+        "ticks": len(trace),
+        "fault": loop.fault,
+        "interrupted": interrupted,
+        "safety_trips": loop.safety.trips,
+        "watchdog_trips": loop.watchdog_trips,
+        "scheduler": result.scheduler if result else "",
+        "warnings": session["warnings"],
+        "outputs": ["trace.npz", "trace.csv", "summary.json"] + ([] if args.no_plot else ["force_trace.png"]),
+    })
+    save_trace(trace, out_dir)
+    if not args.no_plot:
+        plot_trace(trace, out_dir / "force_trace.png", hf.z, hf.spacing_m,
+                   title=f"{device.info.name}, {args.stroke} stroke over {Path(str(session['heightfield_path'])).name}")
+    from depth.fileio import atomic_write
+
+    with atomic_write(out_dir / "summary.json", "w") as fh:
+        json.dump(summary, fh, indent=2, sort_keys=True, default=str)
+    _print_summary(summary, out_dir)
+    if interrupted:
+        raise KeyboardInterrupt
+    return 1 if loop.fault else 0
+
+
+def _print_summary(s: dict, out_dir: Path) -> None:
+    lines = [
+        f"palpate: {s['ticks']} ticks ({s['duration_s']:.2f} s), in contact {100 * s['contact_fraction']:.0f} % of the time",
+        f"  force: mean {s['mean_contact_force_n']:.3f} N in contact, max {s['max_force_n']:.3f} N, "
+        f"largest tick-to-tick step {s['max_force_step_n'] * 1e3:.1f} mN",
+        f"  sliding: high-frequency force (> {s['hf_cutoff_hz']:g} Hz) {s['hf_force_rms_n'] * 1e3:.2f} mN rms, "
+        f"texture fidelity {s['texture_fidelity']:.2f}",
+        f"  passivity: contact work on the stylus {s['contact_work_j'] * 1e3:+.3f} mJ over the stroke",
+    ]
+    if s.get("fault"):
+        lines.append(f"  FAULT: {s['fault']}")
+    lines.append(f"  wrote {', '.join(s['outputs'])} to {out_dir}/")
+    print("\n".join(lines))

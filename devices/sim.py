@@ -196,8 +196,8 @@ class HandParams:
 
     mass_kg: float = 0.1
     friction_n: float = 0.04
-    hand_stiffness_n_per_m: float = 300.0
-    hand_damping_n_s_per_m: float = 6.0
+    hand_stiffness_n_per_m: float = 800.0
+    hand_damping_n_s_per_m: float = 12.0
     force_n: float = 1.0
     lift_force_n: float = 2.0
     tremor_m: float = 15e-6

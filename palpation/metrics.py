@@ -3,7 +3,8 @@
 All metrics take a :class:`~palpation.trace.Trace` (positions in the heightfield frame).
 
 * :func:`steady_sliding_mask` -- ticks of *steady sliding*: in contact, engaged, ramp done,
-  moving over the skin at least half as fast as the median in-contact speed, and at least
+  moving over the skin (speed averaged over 50 ms) at least half as fast as the 90th
+  percentile of the in-contact speed (the stroke's working speed), and at least
   ``edge_s`` away from any contact change or speed drop.
 * :func:`hf_force_rms` -- **high-frequency force energy**: RMS magnitude of the force vector
   after a zero-phase 4th-order Butterworth high-pass at ``cutoff_hz`` (default 100 Hz: at
@@ -12,7 +13,7 @@ All metrics take a :class:`~palpation.trace.Trace` (positions in the heightfield
 * :func:`max_force_step` -- the largest tick-to-tick change ``|F_k - F_{k-1}|`` (N).
 * :func:`texture_fidelity` -- Pearson correlation between the lateral force along the
   direction of motion, normalised by the normal force (``F_t / F_z``), and the clean
-  surface's downhill slope along the path (``-grad h . t``) at the proxy; both band-passed to
+  surface's downhill slope along the path (``-grad h . t``) below the stylus; both band-passed to
   ``[low_hz, cutoff_hz]`` (removing the dome and the mean friction below, buzz above).  A
   proxy on a surface of slope ``s`` pushes with ``F_t / F_z = -s``, so 1 is perfect.
 * :func:`contact_work` -- **passivity**: work done by the commanded force on the stylus,
@@ -53,10 +54,10 @@ def steady_sliding_mask(trace: Trace, edge_s: float = 0.1) -> np.ndarray:
     if n == 0:
         return np.zeros(0, dtype=bool)
     contact = (trace["contact"] > 0) & (trace["engaged"] > 0) & (trace["safety_scale"] >= 1.0)
-    speed = ndimage.uniform_filter1d(_speed(trace), size=max(1, int(round(0.02 / trace.period_s))))
+    speed = ndimage.uniform_filter1d(_speed(trace), size=max(1, int(round(0.05 / trace.period_s))))
     if not contact.any():
         return np.zeros(n, dtype=bool)
-    moving = speed >= 0.5 * float(np.median(speed[contact]))
+    moving = speed >= 0.5 * float(np.percentile(speed[contact], 90))
     mask = contact & moving
     edge = int(round(edge_s / trace.period_s))
     if edge > 0:
@@ -130,7 +131,7 @@ def texture_fidelity(trace: Trace, clean: Surface, cutoff_hz: float = DEFAULT_CU
     fs = 1.0 / trace.period_s
     v = trace.vec("velocity", "m_s")[:, :2]
     force = trace.vec("force", "n")
-    _, gx, gy = clean.sample(trace["proxy_x_m"], trace["proxy_y_m"])
+    _, gx, gy = clean.sample(trace["device_x_m"], trace["device_y_m"])
     a_all, b_all = [], []
     for seg in _segments(mask):
         if seg.stop - seg.start < 64:

@@ -7,25 +7,42 @@ outside its arguments, so it can be tested tick by tick.  Everything is in the d
 
 Algorithm (one tick)
 --------------------
-1. **Free space.**  If the device point ``p`` is above the surface at its own (x, y), there is
-   no contact: the proxy is at ``p`` and the force is zero.
-2. **Frictionless proxy** ``q0``: the surface point closest to ``p`` (two Gauss-Newton steps on
-   ``|p - (u, v, h(u, v))|^2`` from the device's (x, y)).  The penetration depth is
-   ``d = |p - q0|``.
+1. **Free space.**  With ``h, grad h`` at the device point's (x, y): if the device point ``p``
+   is above the surface (``e = h - p_z <= 0``) there is no contact, the proxy is at ``p`` and
+   the force is zero.
+2. **Normal force.**  In contact the normal spring is the gradient of the potential
+   ``U = K e^2 / 2`` of the vertical penetration ``e``:
+   ``F_n = -grad U = K e (-h_x, -h_y, 1) = K d n`` with the unit normal
+   ``n = (-h_x, -h_y, 1) / sqrt(1 + |grad h|^2)`` and ``d = e sqrt(1 + |grad h|^2)``.  It points
+   along the surface normal, its lateral part is ``-F_z grad h`` (the lateral force of a
+   texture, Minsky), it is exactly conservative (no energy is created by pressing and
+   releasing, however the stylus wanders), and it is as continuous as ``grad h``.  The
+   frictionless proxy ``p + d n`` is the god-object linearised at the point above ``p``.
+   Linearising, rather than searching the curved surface for the closest point, keeps the
+   proxy continuous when the penetration is deeper than the texture's radius of curvature
+   (a deep stylus under a furrow would otherwise see its closest point jump from one flank
+   to the other).
 3. **Friction cone** (CHAI3D's finger proxy; Coulomb static/kinetic with hysteresis).  The
-   previous proxy, re-projected onto the surface, is the stick candidate ``s``.  With ``n`` the
-   surface normal at ``s`` and ``r = s - p`` split into normal part ``r_n`` and tangential part
-   ``r_t``, the cone angle is ``theta = atan(|r_t| / r_n)``.
+   proxy carries a friction *anchor*, a point of the skin (x, y).  Its horizontal offset
+   ``r`` from the stylus is the friction spring ``K r``.  With ``theta = atan(|r| / d)``:
 
-   * sticking: the proxy stays at ``s`` while ``theta <= atan(mu_static)``; beyond it slips;
-   * slipping: the proxy is dragged so that it sits on the kinetic cone's rim, at tangential
-     distance ``mu_kinetic * d`` from ``q0`` towards ``s``, whenever ``theta > atan(mu_kinetic)``;
-     it re-sticks once ``theta < restick_fraction * atan(mu_kinetic)``.
+   * sticking: the anchor holds while ``theta <= atan(mu_static)``; beyond it slips;
+   * slipping: the anchor is dragged onto the kinetic cone's rim (``|r| = mu_kinetic d``)
+     whenever ``theta > atan(mu_kinetic)``, and sticks again once ``theta`` falls below
+     ``restick_fraction * atan(mu_kinetic)``.
 
-4. **Force** ``F = K (proxy - p)`` (spring, normal and friction parts together) ``- B (v.n) n``
-   (normal damping) ``- b_v v_t`` (optional viscous friction, tangential).  The normal
-   component is floored at zero: the surface pushes, never pulls, so the damping only ever
-   removes energy.
+   A held anchor is a conservative spring (potential ``K |r|^2 / 2``), a dragged one only
+   loses energy; the offset is measured from the stylus, not from ``p + d n``, so steady
+   sliding over texture does not re-stick each time the normal tilts.  (The friction force
+   is horizontal rather than in the tangent plane: on skin's gentle slopes the difference is
+   a few per cent, and it keeps the spring conservative.)
+
+4. **Force** ``F = K (proxy - p) = K d n + K r`` (normal spring and friction spring, the
+   proxy being ``p + d n + r``) ``- B (v.n) n`` (normal damping) ``- b_v v_t`` (optional
+   viscous friction, tangential).  The normal part is floored at zero: the surface pushes,
+   never pulls, so the damping only ever removes energy.  The friction part is bounded by the
+   cone, ``|K r| <= mu K d``; switching from static to kinetic friction therefore changes the
+   force by at most ``(mu_static - mu_kinetic) K d`` in one tick.
 
 The surface is a :class:`~palpation.surface.Surface` (C2 spline of a denoised, band-limited
 heightfield): its normals vary smoothly, which is this model's force shading.
@@ -131,10 +148,15 @@ def check_params(params: RenderParams, info: DeviceInfo, period_s: float | None 
 
 
 class Proxy(NamedTuple):
-    """The god-object proxy after a tick (device frame, metres).
+    """The proxy after a tick (device frame, metres).
 
-    ``contact``: whether the proxy is held on the surface; ``sticking``: friction state
-    (True = static friction holds it); ``depth_m``: penetration depth ``|p - q0|``.
+    ``(x, y, z)``: the point the springs pull the stylus to (``F_spring = K (proxy - p)``,
+    ``proxy = p + d n + r``); ``contact``: whether the proxy is held on the surface;
+    ``sticking``: friction state (True = static friction holds it); ``depth_m``: length ``d``
+    of the normal spring (``|F_n| / K``); ``anchor_x``, ``anchor_y``: the skin point the
+    friction spring is attached to; ``stored_j``: potential energy in the two springs,
+    ``K (e^2 + |r|^2) / 2`` (what releasing the contact may give back; the passivity
+    observer uses it).
     """
 
     x: float
@@ -143,31 +165,15 @@ class Proxy(NamedTuple):
     contact: bool = False
     sticking: bool = False
     depth_m: float = 0.0
+    anchor_x: float = 0.0
+    anchor_y: float = 0.0
+    stored_j: float = 0.0
 
 
 #: A proxy that is not in contact (the state before the first tick).
-FREE = Proxy(0.0, 0.0, 0.0, False, False, 0.0)
+FREE = Proxy(0.0, 0.0, 0.0, False, False, 0.0, 0.0, 0.0, 0.0)
 
 _ZERO = (0.0, 0.0, 0.0)
-
-
-def _closest_point(surface: Surface, px: float, py: float, pz: float) -> tuple[float, float, float, float, float]:
-    """Surface point closest to ``p``: two Gauss-Newton steps from ``p``'s (x, y).
-
-    Returns ``(u, v, h, hx, hy)`` at the result.
-    """
-    u, v = px, py
-    h, hx, hy = surface.height_gradient(u, v)
-    for _ in range(2):
-        e = h - pz
-        gx = (u - px) + e * hx
-        gy = (v - py) + e * hy
-        # (I + a a^T)^-1 g with a = (hx, hy)
-        ag = (hx * gx + hy * gy) / (1.0 + hx * hx + hy * hy)
-        u -= gx - hx * ag
-        v -= gy - hy * ag
-        h, hx, hy = surface.height_gradient(u, v)
-    return u, v, h, hx, hy
 
 
 def render_contact(surface: Surface, position_m: tuple[float, float, float],
@@ -189,74 +195,55 @@ def render_contact(surface: Surface, position_m: tuple[float, float, float],
     -------
     force_n : (fx, fy, fz) floats, newtons, to command on the device
     proxy : Proxy, to pass in at the next tick
+
+    Notes
+    -----
+    One surface evaluation per tick.  Cost: about 10 µs in CPython.
     """
     px, py, pz = position_m
-    h_here = surface.height_gradient(px, py)[0]
-    if pz >= h_here:
-        return _ZERO, Proxy(px, py, pz, False, False, 0.0)
+    h, hx, hy = surface.height_gradient(px, py)
+    e = h - pz
+    if e <= 0.0:
+        return _ZERO, Proxy(px, py, pz, False, False, 0.0, px, py, 0.0)
+    nz = 1.0 / math.sqrt(1.0 + hx * hx + hy * hy)
+    nx, ny = -hx * nz, -hy * nz
+    depth = e / nz  # normal spring length: K depth n = K e (-hx, -hy, 1)
 
-    # Frictionless proxy and penetration depth.
-    u0, v0, h0, _, _ = _closest_point(surface, px, py, pz)
-    depth = math.sqrt((u0 - px) ** 2 + (v0 - py) ** 2 + (h0 - pz) ** 2)
-
-    sticking = previous.sticking
+    # Friction anchor, carried onto the tangent plane through the surface point above p.
     if previous.contact:
-        sx, sy = previous.x, previous.y
-    else:  # entering contact: start at the frictionless point, stuck
-        sx, sy = u0, v0
+        a, b = previous.anchor_x - px, previous.anchor_y - py
+        sticking = previous.sticking
+    else:  # touch-down: attach at the contact point, stuck
+        a, b = 0.0, 0.0
         sticking = True
-    hs, hsx, hsy = surface.height_gradient(sx, sy)
-    inv_norm = 1.0 / math.sqrt(1.0 + hsx * hsx + hsy * hsy)
-    nx, ny, nz = -hsx * inv_norm, -hsy * inv_norm, inv_norm
-    rx, ry, rz = sx - px, sy - py, hs - pz
-    r_n = rx * nx + ry * ny + rz * nz
-    tx, ty, tz = rx - r_n * nx, ry - r_n * ny, rz - r_n * nz
-    r_t = math.sqrt(tx * tx + ty * ty + tz * tz)
-
-    mu_s, mu_k = params.mu_static, params.mu_kinetic
-    if r_n <= 0.0:
-        hold = False
-    elif sticking:
-        hold = r_t <= mu_s * r_n
+    r_t = math.sqrt(a * a + b * b)
+    mu_k = params.mu_kinetic
+    if sticking:
+        hold = r_t <= params.mu_static * depth
         sticking = hold
     else:
-        hold = r_t <= mu_k * r_n
-        if r_t < math.tan(params.restick_fraction * math.atan(mu_k)) * r_n:
+        hold = r_t <= mu_k * depth
+        if r_t < math.tan(params.restick_fraction * math.atan(mu_k)) * depth:
             sticking = True
-
-    if hold:
-        qx, qy, qz = sx, sy, hs
-    else:
-        sticking = False
-        # Drag to the kinetic cone's rim: from q0 towards s by mu_k * depth (tangent plane at q0).
-        dx, dy = sx - u0, sy - v0
-        lateral = math.sqrt(dx * dx + dy * dy)
-        reach = mu_k * depth
-        if lateral > reach and lateral > 0.0:
-            f = reach / lateral
-            qx, qy = u0 + dx * f, v0 + dy * f
-            qz = surface.height_gradient(qx, qy)[0]
-        else:
-            qx, qy, qz = sx, sy, hs
-        hq, hqx, hqy = qz, *surface.height_gradient(qx, qy)[1:]
-        inv_norm = 1.0 / math.sqrt(1.0 + hqx * hqx + hqy * hqy)
-        nx, ny, nz = -hqx * inv_norm, -hqy * inv_norm, inv_norm
+    if not hold:  # slide: drag the anchor onto the kinetic cone's rim
+        f = mu_k * depth / r_t
+        a, b = a * f, b * f
 
     k = params.stiffness_n_per_m
-    fx, fy, fz = k * (qx - px), k * (qy - py), k * (qz - pz)
+    f_n = k * depth
     vx, vy, vz = velocity_m_s
     v_n = vx * nx + vy * ny + vz * nz
-    f_n = fx * nx + fy * ny + fz * nz
     damped = f_n - params.damping_n_s_per_m * v_n
-    if damped < 0.0:
+    if damped < 0.0:  # the surface pushes, never pulls
         damped = 0.0
-    dn = damped - f_n
-    fx += dn * nx
-    fy += dn * ny
-    fz += dn * nz
+    fx = damped * nx + k * a
+    fy = damped * ny + k * b
+    fz = damped * nz
     if params.viscous_n_s_per_m > 0.0:
         bv = params.viscous_n_s_per_m
         fx -= bv * (vx - v_n * nx)
         fy -= bv * (vy - v_n * ny)
         fz -= bv * (vz - v_n * nz)
-    return (fx, fy, fz), Proxy(qx, qy, qz, True, sticking, depth)
+    proxy = Proxy(px + depth * nx + a, py + depth * ny + b, pz + depth * nz,
+                  True, sticking, depth, px + a, py + b, 0.5 * k * (e * e + a * a + b * b))
+    return (fx, fy, fz), proxy

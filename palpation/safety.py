@@ -34,7 +34,7 @@ class SafetyParams:
 
     max_force_n: float | None = None
     max_rate_n_per_s: float = 200.0
-    ramp_s: float = 1.0
+    ramp_s: float = 0.5
     engage_below_n: float = 0.2
     engage_ticks: int = 3
     watchdog_s: float = 0.003

@@ -22,6 +22,9 @@ clocks drive the same :meth:`ServoLoop.step`: pacing is the only difference.
 
 Safety (see :mod:`palpation.safety`)
 -------------------------------------
+The passivity observer/controller (:mod:`palpation.passivity`) adds damping when a contact
+has generated energy, before the envelope.
+
 A ``DeviceError`` on read or write: the loop commands zero (best effort) and stops, reporting
 the fault -- it never raises it.  A tick later than the watchdog bound, or NaN/inf in the
 device state or in the rendered force: that tick writes zero and the envelope disengages (it
@@ -43,6 +46,7 @@ from typing import Iterator
 import numpy as np
 
 from devices.base import DeviceError, HapticDevice
+from palpation.passivity import PassivityController
 from palpation.render import FREE, Proxy, RenderParams, render_contact
 from palpation.safety import SafetyEnvelope, SafetyParams
 from palpation.scene import Scene
@@ -224,11 +228,15 @@ class ServoLoop:
         Receives one row per tick (see :data:`palpation.trace.COLUMNS`).
     period_s : float, optional
         Servo period; defaults to the device's nominal period.
+    passivity : bool
+        Run the passivity observer/controller (:mod:`palpation.passivity`; default True),
+        its damping capped at the device's ``damping_n_s_per_m``.
     """
 
     def __init__(self, device: HapticDevice, surface: Surface, render_params: RenderParams | None = None,
                  scene: Scene | None = None, safety_params: SafetyParams | None = None,
-                 recorder: TraceRecorder | None = None, period_s: float | None = None):
+                 recorder: TraceRecorder | None = None, period_s: float | None = None,
+                 passivity: bool = True):
         self.device = device
         self.surface = surface
         self.render_params = render_params or RenderParams()
@@ -237,6 +245,7 @@ class ServoLoop:
         self.safety_params = safety_params or SafetyParams()
         self.safety = SafetyEnvelope(self.safety_params, device.info.max_force_n, self.period_s)
         self.recorder = recorder
+        self.passivity = PassivityController(self.period_s, device.info.damping_n_s_per_m) if passivity else None
         self.proxy: Proxy = FREE
         self.last_tick = TickInfo()
         self.fault = ""
@@ -288,6 +297,8 @@ class ServoLoop:
             self.proxy = FREE
             render_force = (math.nan, math.nan, math.nan)
             out = safety.trip("non-finite device state")
+            if self.passivity is not None:
+                self.passivity.reset()
         else:
             render_force, self.proxy = render_contact(self.surface, (px, py, pz), (vx, vy, vz),
                                                       self.proxy, self.render_params)
@@ -300,7 +311,13 @@ class ServoLoop:
                 self.watchdog_trips += 1
                 out = safety.trip(f"watchdog: tick {lateness_s * 1e3:.2f} ms late")
             else:
-                out = safety.filter(*render_force)
+                fx, fy, fz = render_force
+                pc = self.passivity
+                if pc is not None:
+                    pc.observe(px, py, pz, safety.output, self.proxy.contact, self.proxy.stored_j)
+                    dx, dy, dz = pc.force(vx, vy, vz)
+                    fx, fy, fz = fx + dx, fy + dy, fz + dz
+                out = safety.filter(fx, fy, fz)
         try:
             device.write_force(np.array(out))
         except DeviceError as exc:
@@ -327,6 +344,8 @@ class ServoLoop:
                 1.0 if safety.engaged else 0.0,
                 safety.scale,
                 compute,
+                self.passivity.created_j if self.passivity is not None else 0.0,
+                self.passivity.damping_n_s_per_m if self.passivity is not None else 0.0,
             ))
         return True
 

@@ -17,6 +17,8 @@ first cell, z as in ``z``); forces are device-frame vectors (the axes are parall
 ``engaged``            1 while the safety envelope passes force
 ``safety_scale``       ramp-in factor in [0, 1]
 ``compute_s``          computation time of the tick (read to write, seconds)
+``passivity_energy_j``  energy the current contact has created (passivity observer, ``E + U``)
+``passivity_damping_n_s_per_m``  damping the passivity controller added
 =====================  ==========================================================
 """
 
@@ -45,6 +47,7 @@ COLUMNS: tuple[str, ...] = (
     "velocity_x_m_s", "velocity_y_m_s", "velocity_z_m_s",
     "sticking", "engaged", "safety_scale",
     "compute_s",
+    "passivity_energy_j", "passivity_damping_n_s_per_m",
 )
 #: Columns holding 0/1 flags (stored as int8 in the .npz, integers in the .csv).
 INT_COLUMNS = frozenset({"contact", "sticking", "engaged"})

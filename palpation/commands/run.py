@@ -97,7 +97,7 @@ def build_session(args: argparse.Namespace):
     device_options: dict = {}
     device = open_device(uri) if not is_sim else None
     if is_sim:
-        from devices.sim import _parse_query
+        from devices.sim import HandParams, _parse_query
 
         kind, query = _parse_query(uri.split(":", 1)[1] or args.stroke)
         from devices.base import load_profile
@@ -119,7 +119,7 @@ def build_session(args: argparse.Namespace):
         mx, my = (1 - COVER_FRACTION) / 2 * width_m, (1 - COVER_FRACTION) / 2 * height_m
         lo = scene.to_device([mx, my, 0.0])
         hi = scene.to_device([width_m - mx, height_m - my, 0.0])
-        hand_k = 300.0
+        hand_k = HandParams().hand_stiffness_n_per_m
         device_options = {
             "region_m": (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])),
             "contact_z_m": surface.max_height,

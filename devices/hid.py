@@ -44,8 +44,8 @@ HID_PROTOCOL_VERSION = 1
 #: that ships gets its own pair and is opened by ``hid:<vid>:<pid>``.
 DEFAULT_VID, DEFAULT_PID = 0x1209, 0x0001
 _BODY = REPORT_SIZE - 2
-_NAME_BYTES = 16
-_DESC = struct.Struct("<BBBBHHfff3f3f16s")
+_NAME_BYTES = 12
+_DESC = struct.Struct("<BBBBHHffff3f3f12s")
 
 
 @dataclass(frozen=True)
@@ -60,6 +60,7 @@ class Description:
     max_force_n: float
     max_stiffness_n_per_m: float
     damping_n_s_per_m: float
+    physical_damping_n_s_per_m: float
     workspace_min_m: tuple[float, float, float]
     workspace_max_m: tuple[float, float, float]
     name: str
@@ -114,7 +115,7 @@ def encode_description(desc: Description) -> bytes:
     name = desc.name.encode("utf-8")[:_NAME_BYTES]
     return _finish(_DESC.pack(REPORT_DESCRIPTION, desc.version, desc.dof, 1 if desc.velocity_measured else 0,
                               desc.keepalive_ms, desc.rate_hz, desc.max_force_n, desc.max_stiffness_n_per_m,
-                              desc.damping_n_s_per_m, *desc.workspace_min_m, *desc.workspace_max_m, name))
+                              desc.damping_n_s_per_m, desc.physical_damping_n_s_per_m, *desc.workspace_min_m, *desc.workspace_max_m, name))
 
 
 def decode_description(data: Any) -> Description:
@@ -122,14 +123,14 @@ def decode_description(data: Any) -> Description:
     body = _check(data, REPORT_DESCRIPTION, "DESCRIPTION")
     fields = _DESC.unpack_from(body)
     _, version, dof, flags, keepalive_ms, rate_hz = fields[:6]
-    floats = np.array(fields[6:15], dtype=np.float64)
+    floats = np.array(fields[6:16], dtype=np.float64)
     if version != HID_PROTOCOL_VERSION:
         raise ProtocolError(f"DESCRIPTION protocol version {version}, this host speaks {HID_PROTOCOL_VERSION}")
     lo, hi = check_description("DESCRIPTION", dof, floats, rate_hz, keepalive_ms)
-    max_force, stiffness, damping = floats[:3]
-    name = fields[15].rstrip(b"\0").decode("utf-8", errors="replace")
+    max_force, stiffness, damping, physical = floats[:4]
+    name = fields[16].rstrip(b"\0").decode("utf-8", errors="replace")
     return Description(version, dof, bool(flags & 1), keepalive_ms, rate_hz, float(max_force),
-                       float(stiffness), float(damping), lo, hi, name)
+                       float(stiffness), float(damping), float(physical), lo, hi, name)
 
 
 def _hex_id(text: str, what: str) -> int:
@@ -234,7 +235,8 @@ class HidHapticDevice(LinkDevice):
         return DeviceInfo(name=desc.name or product or self.label, dof=desc.dof,
                           workspace_min_m=desc.workspace_min_m, workspace_max_m=desc.workspace_max_m,
                           max_force_n=desc.max_force_n, max_stiffness_n_per_m=desc.max_stiffness_n_per_m,
-                          damping_n_s_per_m=desc.damping_n_s_per_m, nominal_rate_hz=float(desc.rate_hz),
+                          damping_n_s_per_m=desc.damping_n_s_per_m,
+                          physical_damping_n_s_per_m=desc.physical_damping_n_s_per_m, nominal_rate_hz=float(desc.rate_hz),
                           vendor="raw-HID (palpation report format v1)",
                           extra={"vid": self.vid, "pid": self.pid, "serial": self.serial,
                                  "keepalive_ms": desc.keepalive_ms, "product": product, "protocol": "hid"})

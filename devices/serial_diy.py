@@ -43,7 +43,7 @@ MSG = {
 ERROR_CODES = {1: "bad CRC", 2: "unknown message type", 3: "bad length", 4: "unsupported version"}
 STATUS_FORCE_ON, STATUS_WATCHDOG, STATUS_CLAMPED, STATUS_FAULT = 0x01, 0x02, 0x04, 0x08
 
-_HELLO = struct.Struct("<BBBHHfff3f3fB")   # version dof flags keepalive_ms rate_hz F K B min max len
+_HELLO = struct.Struct("<BBBHHffff3f3fB")  # version dof flags keepalive_ms rate_hz F K B b min max len
 _STATE = struct.Struct("<I3f3fHB")          # t_us position velocity buttons status
 NAME_MAX = 32
 #: bytes between the delimiters of a STATE frame (COBS adds one byte to a packet under 254)
@@ -62,6 +62,7 @@ class Hello:
     max_force_n: float
     max_stiffness_n_per_m: float
     damping_n_s_per_m: float
+    physical_damping_n_s_per_m: float
     workspace_min_m: tuple[float, float, float]
     workspace_max_m: tuple[float, float, float]
     name: str
@@ -71,6 +72,7 @@ class Hello:
                           workspace_max_m=self.workspace_max_m, max_force_n=self.max_force_n,
                           max_stiffness_n_per_m=self.max_stiffness_n_per_m,
                           damping_n_s_per_m=self.damping_n_s_per_m,
+                          physical_damping_n_s_per_m=self.physical_damping_n_s_per_m,
                           nominal_rate_hz=float(self.rate_hz), vendor="DIY (palpation serial protocol v1)",
                           extra={"port": port, "keepalive_ms": self.keepalive_ms,
                                  "velocity_measured": self.velocity_measured,
@@ -119,7 +121,7 @@ def encode_hello(hello: Hello) -> bytes:
     return _HELLO.pack(hello.version, hello.dof, 1 if hello.velocity_measured else 0,
                        hello.keepalive_ms, hello.rate_hz, hello.max_force_n,
                        hello.max_stiffness_n_per_m, hello.damping_n_s_per_m,
-                       *hello.workspace_min_m, *hello.workspace_max_m, len(name)) + name
+                       hello.physical_damping_n_s_per_m, *hello.workspace_min_m, *hello.workspace_max_m, len(name)) + name
 
 
 def decode_hello(body: bytes) -> Hello:
@@ -128,19 +130,19 @@ def decode_hello(body: bytes) -> Hello:
         raise ProtocolError(f"HELLO_REPLY body of {len(body)} bytes, need at least {_HELLO.size}")
     fields = _HELLO.unpack_from(body)
     version, dof, flags, keepalive_ms, rate_hz = fields[:5]
-    floats = np.array(fields[5:14], dtype=np.float64)
-    name_len = fields[14]
+    floats = np.array(fields[5:15], dtype=np.float64)
+    name_len = fields[15]
     if len(body) != _HELLO.size + name_len or name_len > NAME_MAX:
         raise ProtocolError(f"HELLO_REPLY name length {name_len} does not match the body "
                             f"({len(body) - _HELLO.size} bytes left, at most {NAME_MAX})")
     lo, hi = check_description("HELLO_REPLY", dof, floats, rate_hz, keepalive_ms)
-    max_force, stiffness, damping = floats[:3]
+    max_force, stiffness, damping, physical = floats[:4]
     try:
         name = body[_HELLO.size:].decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ProtocolError(f"HELLO_REPLY name is not UTF-8: {exc}") from None
     return Hello(version, dof, bool(flags & 1), keepalive_ms, rate_hz, float(max_force),
-                 float(stiffness), float(damping), lo, hi, name or "DIY haptic device")
+                 float(stiffness), float(damping), float(physical), lo, hi, name or "DIY haptic device")
 
 
 def encode_state(t_us: int, position_m, velocity_m_s, buttons: int, status: int) -> bytes:

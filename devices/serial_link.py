@@ -16,7 +16,6 @@ Reads use ``select`` on the port's file descriptor (POSIX: Linux and macOS).
 from __future__ import annotations
 
 import errno
-import os
 import select
 import time
 from typing import Any
@@ -59,8 +58,7 @@ class SerialLink:
         if self._ser is not None:
             return
         try:
-            ser = serial.Serial(self.port, self.baudrate, timeout=0,
-                                write_timeout=self.write_timeout_s)
+            ser = serial.Serial(self.port, self.baudrate, timeout=0, write_timeout=0)
         except serial.SerialException as exc:
             cause = exc.__cause__ if isinstance(exc.__cause__, OSError) else None
             code = getattr(cause, "errno", None) or getattr(exc, "errno", None)
@@ -85,15 +83,26 @@ class SerialLink:
         return self._ser
 
     def write(self, data: bytes) -> None:
+        """Send all of ``data`` within ``write_timeout_s``.
+
+        The port is written non-blocking and waited on with ``select``: pyserial's own write
+        timeout also fires when the process was merely descheduled after a complete write.
+        """
         import serial
 
         ser = self._port()
+        deadline = time.monotonic() + self.write_timeout_s
+        view = memoryview(bytes(data))
         try:
-            ser.write(data)
-        except serial.SerialTimeoutException as exc:
-            raise DeviceTimeout(f"write to {self.port} blocked for more than "
-                                f"{self.write_timeout_s * 1e3:.0f} ms") from exc
-        except (serial.SerialException, OSError) as exc:
+            while view:
+                sent = ser.write(view) or 0
+                view = view[sent:]
+                if view:
+                    wait = deadline - time.monotonic()
+                    if wait <= 0 or not select.select([], [ser.fileno()], [], wait)[1]:
+                        raise DeviceTimeout(f"write to {self.port} blocked for more than "
+                                            f"{self.write_timeout_s * 1e3:.0f} ms")
+        except (serial.SerialException, OSError, ValueError) as exc:
             raise DeviceDisconnected(f"serial port {self.port} went away while writing: {exc}") from exc
 
     def read(self, deadline: float) -> bytes:
@@ -217,6 +226,3 @@ class AutoSerialDevice(HapticDevice):
         inner = self.inner
         inner.reconnect(timeout_s, interval_s)  # type: ignore[attr-defined]
 
-
-def _exists(port: str) -> bool:
-    return os.path.exists(port)

@@ -19,7 +19,7 @@ def hello_for(info: DeviceInfo, keepalive_ms: int = 100, velocity_measured: bool
     """The HELLO_REPLY a device described by ``info`` sends."""
     return Hello(PROTOCOL_VERSION, info.dof, velocity_measured, int(keepalive_ms), int(info.nominal_rate_hz),
                  float(info.max_force_n), float(info.max_stiffness_n_per_m), float(info.damping_n_s_per_m),
-                 tuple(info.workspace_min_m), tuple(info.workspace_max_m), info.name)
+                 float(info.physical_damping_n_s_per_m), tuple(info.workspace_min_m), tuple(info.workspace_max_m), info.name)
 
 
 class DiyFirmware:

@@ -41,7 +41,8 @@ class EmulatedHidFirmware:
         info = core.info
         self.description = Description(HID_PROTOCOL_VERSION, info.dof, True, int(keepalive_ms),
                                        int(info.nominal_rate_hz), info.max_force_n, info.max_stiffness_n_per_m,
-                                       info.damping_n_s_per_m, tuple(info.workspace_min_m),
+                                       info.damping_n_s_per_m, info.physical_damping_n_s_per_m,
+                                       tuple(info.workspace_min_m),
                                        tuple(info.workspace_max_m), info.name)
         self.plugged = True
         self.generation = 0

@@ -96,6 +96,8 @@ def build_session(args: argparse.Namespace):
     is_sim = uri.split(":", 1)[0] == "sim"
     device_options: dict = {}
     device = open_device(uri) if not is_sim else None
+    if device is not None:
+        device.open()  # real devices describe themselves in their handshake (DIY hello, HID description)
     if is_sim:
         from devices.sim import HandParams, _parse_query
 
@@ -210,7 +212,7 @@ def _print_summary(s: dict, out_dir: Path) -> None:
         f"  force: mean {s['mean_contact_force_n']:.3f} N in contact, max {s['max_force_n']:.3f} N, "
         f"largest tick-to-tick step {s['max_force_step_n'] * 1e3:.1f} mN",
         f"  sliding: high-frequency force (> {s['hf_cutoff_hz']:g} Hz) {s['hf_force_rms_n'] * 1e3:.2f} mN rms, "
-        f"texture fidelity {s['texture_fidelity']:.2f}",
+        "texture fidelity " + ("n/a (no sliding)" if s["texture_fidelity"] is None else f"{s['texture_fidelity']:.2f}"),
         f"  passivity: contact work on the stylus {s['contact_work_j'] * 1e3:+.3f} mJ over the stroke",
     ]
     if s.get("fault"):

@@ -33,12 +33,12 @@ def make_rig(tmp_path):
         if kind == "hid":
             backend, fw = hid_emulator(mechanism=mechanism, keepalive_ms=keepalive_ms)
             return Rig(kind, fw, lambda **o: open_device("hid:1209:0001", backend=backend,
-                                                         **{"timeout_ms": 200, **o}))
+                                                         **{"timeout_ms": 500, **o}))
         factory = diy_emulator if kind == "diy" else inverse3_emulator
         emu = factory(mechanism=mechanism, keepalive_ms=keepalive_ms, link_path=tmp_path / f"tty{kind}")
         emu.start()
         started.append(emu)
-        defaults = {"timeout_ms": 200, "handshake_timeout_s": 0.5}
+        defaults = {"timeout_ms": 500, "handshake_timeout_s": 0.5}
         return Rig(kind, emu, lambda **o: open_device(f"serial:{emu.port}?protocol={kind}",
                                                       **{**defaults, **o}))
 

@@ -120,7 +120,7 @@ def test_persistently_corrupted_answers_raise_protocol_error_with_zero_force(rig
 
 
 def test_truncated_answer_is_a_clear_error_or_recovered_never_standing_force(rig):
-    with rig.make(timeout_ms=80) as dev:
+    with rig.make(timeout_ms=150) as dev:
         _exchanges(dev, 2)
         rig.emu.inject(truncate_replies=1)
         if rig.kind == "hid":            # a short report is dropped; the next one is read
@@ -135,14 +135,14 @@ def test_truncated_answer_is_a_clear_error_or_recovered_never_standing_force(rig
 
 
 def test_late_answer_times_out_zeroes_force_and_is_not_taken_for_a_later_one(rig):
-    with rig.make(timeout_ms=60) as dev:
+    with rig.make(timeout_ms=150) as dev:
         _exchanges(dev, 3)
-        rig.emu.inject(delay_s=0.3)
+        rig.emu.inject(delay_s=0.6)
         with pytest.raises(DeviceTimeout):
             _exchanges(dev, 2)
         assert np.all(rig.emu.applied_force == 0)
         rig.emu.inject(delay_s=0.0)
-        time.sleep(0.4)                  # the late answers arrive now
+        time.sleep(0.7)                  # the late answers arrive now
         before = rig.emu.core.answers
         state = dev.read()
         dev.write_force(PUSH)

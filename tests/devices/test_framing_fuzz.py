@@ -69,13 +69,13 @@ def test_diy_frame_round_trip_and_state_codec():
 
 
 def test_diy_hello_codec_checks_fields():
-    hello = diy.Hello(1, 3, True, 100, 1000, 3.3, 2000.0, 5.0, (-0.05,) * 3, (0.05,) * 3, "pantograph")
+    hello = diy.Hello(1, 3, True, 100, 1000, 3.3, 2000.0, 5.0, 1.0, (-0.05,) * 3, (0.05,) * 3, "pantograph")
     back = diy.decode_hello(diy.encode_hello(hello))
     assert back.name == "pantograph" and back.dof == 3 and back.keepalive_ms == 100
-    bad = diy.encode_hello(diy.Hello(1, 4, True, 100, 1000, 3.3, 2000.0, 5.0, (-0.05,) * 3, (0.05,) * 3, "x"))
+    bad = diy.encode_hello(diy.Hello(1, 4, True, 100, 1000, 3.3, 2000.0, 5.0, 1.0, (-0.05,) * 3, (0.05,) * 3, "x"))
     with pytest.raises(ProtocolError, match="dof"):
         diy.decode_hello(bad)
-    inverted = diy.encode_hello(diy.Hello(1, 3, True, 100, 1000, 3.3, 2000.0, 5.0, (0.05,) * 3, (-0.05,) * 3, "x"))
+    inverted = diy.encode_hello(diy.Hello(1, 3, True, 100, 1000, 3.3, 2000.0, 5.0, 1.0, (0.05,) * 3, (-0.05,) * 3, "x"))
     with pytest.raises(ProtocolError, match="workspace"):
         diy.decode_hello(inverted)
 

@@ -110,6 +110,7 @@ static const diy::Description DESCRIPTION = {
   2.0f,     // largest continuous force, N
   800.0f,   // largest stable stiffness, N/m (measure: b > K T / 2)
   2.0f,     // largest virtual damping, N s/m
+  0.8f,     // the mechanism's own viscous damping, N s/m (measure it: free decay of the handle)
   {-0.07f, 0.05f, -0.001f}, {0.07f, 0.15f, 0.001f}  // workspace box, m
 };
 static diy::Device device(board, DESCRIPTION);

@@ -85,6 +85,7 @@ struct Description {
   uint16_t keepalive_ms;
   uint16_t rate_hz;
   float max_force_n, max_stiffness_n_per_m, damping_n_s_per_m;
+  float physical_damping_n_s_per_m;  // the mechanism's own viscous damping (passivity: b > K T / 2)
   float workspace_min_m[3], workspace_max_m[3];
 };
 
@@ -158,17 +159,17 @@ class Device {
   void send_error(uint8_t seq, uint8_t code) { send(ERROR_MSG, seq, &code, 1, false); }
 
   void send_hello(uint8_t seq) {
-    uint8_t b[44 + 32];
+    uint8_t b[48 + 32];
     size_t name_len = strlen(desc_.name);
     if (name_len > 32) name_len = 32;
     b[0] = VERSION; b[1] = desc_.dof; b[2] = desc_.velocity_measured ? 1 : 0;
     put_u16(b + 3, desc_.keepalive_ms); put_u16(b + 5, desc_.rate_hz);
     put_f32(b + 7, desc_.max_force_n); put_f32(b + 11, desc_.max_stiffness_n_per_m);
-    put_f32(b + 15, desc_.damping_n_s_per_m);
-    for (int k = 0; k < 3; ++k) { put_f32(b + 19 + 4 * k, desc_.workspace_min_m[k]); put_f32(b + 31 + 4 * k, desc_.workspace_max_m[k]); }
-    b[43] = (uint8_t)name_len;
-    memcpy(b + 44, desc_.name, name_len);
-    send(HELLO_REPLY, seq, b, 44 + name_len, false);
+    put_f32(b + 15, desc_.damping_n_s_per_m); put_f32(b + 19, desc_.physical_damping_n_s_per_m);
+    for (int k = 0; k < 3; ++k) { put_f32(b + 23 + 4 * k, desc_.workspace_min_m[k]); put_f32(b + 35 + 4 * k, desc_.workspace_max_m[k]); }
+    b[47] = (uint8_t)name_len;
+    memcpy(b + 48, desc_.name, name_len);
+    send(HELLO_REPLY, seq, b, 48 + name_len, false);
   }
 
   void send_state(uint8_t seq) {

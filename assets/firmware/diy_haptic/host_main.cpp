@@ -43,7 +43,7 @@ class HostHardware : public diy::Hardware {
 
 int main(int argc, char** argv) {
   uint16_t keepalive_ms = (uint16_t)(argc > 1 ? atoi(argv[1]) : 100);
-  diy::Description desc = {"DIY host build", 3, false, keepalive_ms, 1000, 2.0f, 1000.0f, 2.0f,
+  diy::Description desc = {"DIY host build", 3, false, keepalive_ms, 1000, 2.0f, 1000.0f, 2.0f, 1.5f,
                            {-0.08f, 0.02f, -0.05f}, {0.08f, 0.18f, 0.05f}};
   HostHardware hw;
   diy::Device device(hw, desc);

@@ -178,3 +178,15 @@ def test_fuzz_hid_reports_with_valid_crc(body):
             decoder(report)
         except ProtocolError:
             pass
+
+
+def test_protocol_spec_example_frame_is_what_the_driver_sends():
+    """devices/PROTOCOL.md section 1.9 and the encoder agree byte for byte."""
+    from pathlib import Path
+
+    spec = (Path(diy.__file__).parent / "PROTOCOL.md").read_text(encoding="utf-8")
+    line = next(ln for ln in spec.splitlines() if ln.startswith("00 03 02 05"))
+    expected = bytes(int(b, 16) for b in line.split())
+    assert diy.encode_frame(diy.MSG["FORCE"], 5, struct.pack("<3f", 0.0, 0.0, 1.0)) == expected
+    assert "### 1.6 STATE body (31 bytes)" in spec and diy._STATE.size == 31
+    assert "HELLO_REPLY body (48 + name bytes)" in spec and diy._HELLO.size == 48

@@ -30,7 +30,6 @@ __all__ = [
     "pack_f32",
     "unpack_f32",
     "cobs_max_encoded",
-    "check_description",
 ]
 
 
@@ -188,26 +187,3 @@ def cobs_max_encoded(n: int) -> int:
     """Largest COBS encoding of an ``n``-byte packet (without delimiter)."""
     return n + n // 254 + 1
 
-
-def check_description(what: str, dof: int, floats: np.ndarray, rate_hz: int, keepalive_ms: int
-                      ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-    """Check the fields a device describes itself with (DIY hello, HID description).
-
-    ``floats`` holds max force (N), max stiffness (N/m), virtual damping (N s/m), physical
-    damping (N s/m), workspace min (3, m) and workspace max (3, m).  Returns the workspace corners; raises ProtocolError naming the
-    bad field.
-    """
-    if not np.all(np.isfinite(floats)):
-        raise ProtocolError(f"{what} holds a non-finite limit or workspace value")
-    if dof not in (1, 2, 3, 6, 7):
-        raise ProtocolError(f"{what} dof {dof} is not one of 1, 2, 3, 6, 7")
-    max_force, stiffness, damping, physical = floats[:4]
-    if not (max_force > 0 and stiffness > 0 and damping >= 0 and physical >= 0 and rate_hz > 0
-            and keepalive_ms > 0):
-        raise ProtocolError(f"{what} limits out of range: max force {max_force} N, stiffness "
-                            f"{stiffness} N/m, damping {damping} N s/m, physical damping {physical} "
-                            f"N s/m, rate {rate_hz} Hz, keep-alive {keepalive_ms} ms")
-    lo, hi = tuple(floats[4:7].tolist()), tuple(floats[7:10].tolist())
-    if not all(a < b for a, b in zip(lo, hi)) or max(map(abs, lo + hi)) > 10.0:
-        raise ProtocolError(f"{what} workspace {lo}..{hi} m is empty or absurd")
-    return lo, hi

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import struct
 import time
-from dataclasses import dataclass
+from dataclasses import replace
 from typing import Any
 from urllib.parse import parse_qsl
 
@@ -29,7 +29,8 @@ import numpy as np
 
 from devices.base import (DeviceDisconnected, DeviceInfo, DeviceState, DeviceTimeout, HapticDevice,
                           ProtocolError)
-from devices.framing import append_crc16, check_description, pack_f32, strip_crc16, unpack_f32
+from devices.description import Description, build_description
+from devices.framing import append_crc16, pack_f32, strip_crc16, unpack_f32
 from devices.link import LinkDevice, option_float
 
 __all__ = ["REPORT_SIZE", "REPORT_STATE", "REPORT_FORCE", "REPORT_DESCRIPTION", "HID_PROTOCOL_VERSION",
@@ -46,24 +47,6 @@ DEFAULT_VID, DEFAULT_PID = 0x1209, 0x0001
 _BODY = REPORT_SIZE - 2
 _NAME_BYTES = 12
 _DESC = struct.Struct("<BBBBHHffff3f3f12s")
-
-
-@dataclass(frozen=True)
-class Description:
-    """The DESCRIPTION feature report."""
-
-    version: int
-    dof: int
-    velocity_measured: bool
-    keepalive_ms: int
-    rate_hz: int
-    max_force_n: float
-    max_stiffness_n_per_m: float
-    damping_n_s_per_m: float
-    physical_damping_n_s_per_m: float
-    workspace_min_m: tuple[float, float, float]
-    workspace_max_m: tuple[float, float, float]
-    name: str
 
 
 def _finish(report: bytes) -> bytes:
@@ -114,8 +97,7 @@ def decode_force_report(data: Any) -> tuple[int, int, np.ndarray]:
 def encode_description(desc: Description) -> bytes:
     name = desc.name.encode("utf-8")[:_NAME_BYTES]
     return _finish(_DESC.pack(REPORT_DESCRIPTION, desc.version, desc.dof, 1 if desc.velocity_measured else 0,
-                              desc.keepalive_ms, desc.rate_hz, desc.max_force_n, desc.max_stiffness_n_per_m,
-                              desc.damping_n_s_per_m, desc.physical_damping_n_s_per_m, *desc.workspace_min_m, *desc.workspace_max_m, name))
+                              desc.keepalive_ms, desc.rate_hz, *desc.floats, name))
 
 
 def decode_description(data: Any) -> Description:
@@ -126,11 +108,8 @@ def decode_description(data: Any) -> Description:
     floats = np.array(fields[6:16], dtype=np.float64)
     if version != HID_PROTOCOL_VERSION:
         raise ProtocolError(f"DESCRIPTION protocol version {version}, this host speaks {HID_PROTOCOL_VERSION}")
-    lo, hi = check_description("DESCRIPTION", dof, floats, rate_hz, keepalive_ms)
-    max_force, stiffness, damping, physical = floats[:4]
     name = fields[16].rstrip(b"\0").decode("utf-8", errors="replace")
-    return Description(version, dof, bool(flags & 1), keepalive_ms, rate_hz, float(max_force),
-                       float(stiffness), float(damping), float(physical), lo, hi, name)
+    return build_description("DESCRIPTION", version, dof, flags, keepalive_ms, rate_hz, floats, name)
 
 
 def _hex_id(text: str, what: str) -> int:
@@ -232,14 +211,11 @@ class HidHapticDevice(LinkDevice):
             product = dev.get_product_string() or ""
         except (OSError, ValueError):
             pass
-        return DeviceInfo(name=desc.name or product or self.label, dof=desc.dof,
-                          workspace_min_m=desc.workspace_min_m, workspace_max_m=desc.workspace_max_m,
-                          max_force_n=desc.max_force_n, max_stiffness_n_per_m=desc.max_stiffness_n_per_m,
-                          damping_n_s_per_m=desc.damping_n_s_per_m,
-                          physical_damping_n_s_per_m=desc.physical_damping_n_s_per_m, nominal_rate_hz=float(desc.rate_hz),
-                          vendor="raw-HID (palpation report format v1)",
-                          extra={"vid": self.vid, "pid": self.pid, "serial": self.serial,
-                                 "keepalive_ms": desc.keepalive_ms, "product": product, "protocol": "hid"})
+        if not desc.name:
+            desc = replace(desc, name=product or self.label)
+        return desc.to_info("raw-HID (palpation report format v1)",
+                            {"vid": self.vid, "pid": self.pid, "serial": self.serial, "product": product,
+                             "protocol": "hid"})
 
     def _disconnect(self) -> None:
         dev, self._dev = self._dev, None

@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 
 from devices.base import DeviceInfo, DeviceState, DeviceTimeout, ProtocolError
-from devices.framing import (FrameSplitter, append_crc16, check_description, cobs_decode, cobs_encode, cobs_max_encoded,
+from devices.description import Description, build_description
+from devices.framing import (FrameSplitter, append_crc16, cobs_decode, cobs_encode, cobs_max_encoded,
                              pack_f32, strip_crc16, unpack_f32)
 from devices.link import LinkDevice, option_float
 from devices.serial_link import SerialLink
@@ -50,33 +51,8 @@ NAME_MAX = 32
 STATE_FRAME_LEN = 2 + _STATE.size + 2 + 1
 
 
-@dataclass(frozen=True)
-class Hello:
-    """The device's description (HELLO_REPLY body)."""
-
-    version: int
-    dof: int
-    velocity_measured: bool
-    keepalive_ms: int
-    rate_hz: int
-    max_force_n: float
-    max_stiffness_n_per_m: float
-    damping_n_s_per_m: float
-    physical_damping_n_s_per_m: float
-    workspace_min_m: tuple[float, float, float]
-    workspace_max_m: tuple[float, float, float]
-    name: str
-
-    def to_info(self, port: str) -> DeviceInfo:
-        return DeviceInfo(name=self.name, dof=self.dof, workspace_min_m=self.workspace_min_m,
-                          workspace_max_m=self.workspace_max_m, max_force_n=self.max_force_n,
-                          max_stiffness_n_per_m=self.max_stiffness_n_per_m,
-                          damping_n_s_per_m=self.damping_n_s_per_m,
-                          physical_damping_n_s_per_m=self.physical_damping_n_s_per_m,
-                          nominal_rate_hz=float(self.rate_hz), vendor="DIY (palpation serial protocol v1)",
-                          extra={"port": port, "keepalive_ms": self.keepalive_ms,
-                                 "velocity_measured": self.velocity_measured,
-                                 "protocol": "diy", "protocol_version": self.version})
+#: the HELLO_REPLY body is a :class:`devices.description.Description`
+Hello = Description
 
 
 @dataclass(frozen=True)
@@ -119,9 +95,7 @@ def make_splitter() -> FrameSplitter:
 def encode_hello(hello: Hello) -> bytes:
     name = hello.name.encode("utf-8")[:NAME_MAX]
     return _HELLO.pack(hello.version, hello.dof, 1 if hello.velocity_measured else 0,
-                       hello.keepalive_ms, hello.rate_hz, hello.max_force_n,
-                       hello.max_stiffness_n_per_m, hello.damping_n_s_per_m,
-                       hello.physical_damping_n_s_per_m, *hello.workspace_min_m, *hello.workspace_max_m, len(name)) + name
+                       hello.keepalive_ms, hello.rate_hz, *hello.floats, len(name)) + name
 
 
 def decode_hello(body: bytes) -> Hello:
@@ -135,14 +109,12 @@ def decode_hello(body: bytes) -> Hello:
     if len(body) != _HELLO.size + name_len or name_len > NAME_MAX:
         raise ProtocolError(f"HELLO_REPLY name length {name_len} does not match the body "
                             f"({len(body) - _HELLO.size} bytes left, at most {NAME_MAX})")
-    lo, hi = check_description("HELLO_REPLY", dof, floats, rate_hz, keepalive_ms)
-    max_force, stiffness, damping, physical = floats[:4]
     try:
         name = body[_HELLO.size:].decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ProtocolError(f"HELLO_REPLY name is not UTF-8: {exc}") from None
-    return Hello(version, dof, bool(flags & 1), keepalive_ms, rate_hz, float(max_force),
-                 float(stiffness), float(damping), float(physical), lo, hi, name or "DIY haptic device")
+    return build_description("HELLO_REPLY", version, dof, flags, keepalive_ms, rate_hz, floats,
+                             name or "DIY haptic device")
 
 
 def encode_state(t_us: int, position_m, velocity_m_s, buttons: int, status: int) -> bytes:
@@ -260,7 +232,7 @@ class DiySerialDevice(LinkDevice):
                     raise ProtocolError(f"{self.label} speaks protocol version {hello.version}, "
                                         f"this host speaks {PROTOCOL_VERSION}")
                 self.hello = hello
-                return hello.to_info(self.port)
+                return hello.to_info("DIY (palpation serial protocol v1)", {"port": self.port, "protocol": "diy"})
         hint = f" (last bad frame: {last_error})" if last_error else ""
         raise DeviceTimeout(f"{self.label} did not answer HELLO within {self.handshake_timeout_s:g} s"
                             f"{hint}; is it running the DIY firmware (assets/firmware/diy_haptic)? "

@@ -17,9 +17,7 @@ ERR_CRC, ERR_TYPE, ERR_LENGTH, ERR_VERSION, ERR_NO_HELLO = 1, 2, 3, 4, 5
 
 def hello_for(info: DeviceInfo, keepalive_ms: int = 100, velocity_measured: bool = True) -> Hello:
     """The HELLO_REPLY a device described by ``info`` sends."""
-    return Hello(PROTOCOL_VERSION, info.dof, velocity_measured, int(keepalive_ms), int(info.nominal_rate_hz),
-                 float(info.max_force_n), float(info.max_stiffness_n_per_m), float(info.damping_n_s_per_m),
-                 float(info.physical_damping_n_s_per_m), tuple(info.workspace_min_m), tuple(info.workspace_max_m), info.name)
+    return Hello.from_info(info, PROTOCOL_VERSION, keepalive_ms, velocity_measured)
 
 
 class DiyFirmware:

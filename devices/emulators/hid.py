@@ -38,12 +38,7 @@ class EmulatedHidFirmware:
                  serial: str = "EMU0001", keepalive_ms: int = 100) -> None:
         self.core = core
         self.vid, self.pid, self.serial = vid, pid, serial
-        info = core.info
-        self.description = Description(HID_PROTOCOL_VERSION, info.dof, True, int(keepalive_ms),
-                                       int(info.nominal_rate_hz), info.max_force_n, info.max_stiffness_n_per_m,
-                                       info.damping_n_s_per_m, info.physical_damping_n_s_per_m,
-                                       tuple(info.workspace_min_m),
-                                       tuple(info.workspace_max_m), info.name)
+        self.description = Description.from_info(core.info, HID_PROTOCOL_VERSION, keepalive_ms)
         self.plugged = True
         self.generation = 0
         self._queue: deque[tuple[float, bytes]] = deque()

@@ -10,7 +10,6 @@ and forces pass through float32 must therefore give the same trace bit for bit, 
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from devices.base import DeviceState, HapticDevice
 from devices.emulators.diy import diy_emulator

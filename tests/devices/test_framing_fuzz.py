@@ -190,3 +190,26 @@ def test_protocol_spec_example_frame_is_what_the_driver_sends():
     assert diy.encode_frame(diy.MSG["FORCE"], 5, struct.pack("<3f", 0.0, 0.0, 1.0)) == expected
     assert "### 1.6 STATE body (31 bytes)" in spec and diy._STATE.size == 31
     assert "HELLO_REPLY body (48 + name bytes)" in spec and diy._HELLO.size == 48
+
+
+@FUZZ
+@given(st.lists(st.binary(max_size=60), max_size=6))
+def test_fuzz_emulated_firmware_decoders_never_raise(chunks):
+    """The device side decodes host bytes too: noise must never crash the firmware."""
+    from devices.base import load_profile
+    from devices.emulators.diy import DiyFirmware, hello_for
+    from devices.emulators.firmware import FirmwareCore, ScriptedMechanism
+    from devices.emulators.hid import hid_emulator
+    from devices.emulators.inverse3 import Inverse3Firmware
+
+    def core(name):
+        info = load_profile(name)
+        return FirmwareCore(ScriptedMechanism(info), info)
+
+    diy_fw = DiyFirmware(core("sim"), hello_for(load_profile("sim")))
+    inv_fw = Inverse3Firmware(core("inverse3"))
+    _, hid_fw = hid_emulator()
+    for chunk in chunks:
+        for frame in diy_fw.feed(chunk, 0.0) + inv_fw.feed(chunk, 0.0):
+            assert isinstance(frame, bytes)
+        hid_fw.host_write(chunk)

@@ -70,7 +70,7 @@ class PtyEmulator:
         self._queue: list[tuple[float, int, bytes]] = []
         self._counter = itertools.count()
         self._stop = threading.Event()
-        self._wake_r, self._wake_w = os.pipe()
+        self._wake_r = self._wake_w = -1
         self._thread: threading.Thread | None = None
         self._replies = 0
         self.bytes_in = 0
@@ -86,6 +86,7 @@ class PtyEmulator:
         return self._master is not None
 
     def start(self) -> "PtyEmulator":
+        self._wake_r, self._wake_w = os.pipe()
         self._plug()
         self._thread = threading.Thread(target=self._run, name="pty-emulator", daemon=True)
         self._thread.start()
@@ -93,15 +94,14 @@ class PtyEmulator:
 
     def stop(self) -> None:
         self._stop.set()
-        os.write(self._wake_w, b"x")
+        self._wake()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
         self._unplug_fds()
         for fd in (self._wake_r, self._wake_w):
-            try:
+            if fd >= 0:
                 os.close(fd)
-            except OSError:
-                pass
+        self._wake_r = self._wake_w = -1
 
     def __enter__(self) -> "PtyEmulator":
         return self.start()

@@ -45,7 +45,7 @@ import numpy as np
 
 from devices.base import DeviceDisconnected, DeviceInfo, DeviceState, HapticDevice, load_profile
 
-__all__ = ["Stroke", "SimulatedStylus", "HandParams", "open_sim", "STROKES"]
+__all__ = ["Stroke", "SimulatedStylus", "HandParams", "open_sim", "STROKES", "STROKE_OVERHEAD_S"]
 
 STROKES = ("raster", "line", "press")
 
@@ -159,6 +159,10 @@ class Stroke:
         t += self.hover_s
         knots.append((t, x, y, hover_z))
         return _Schedule(knots, work_start, work_end)
+
+
+#: Duration of a default stroke outside its work phase (hover, approach, lift-off, hover), s.
+STROKE_OVERHEAD_S = 2 * Stroke.hover_s + Stroke.approach_s + Stroke.lift_s
 
 
 class _Schedule:

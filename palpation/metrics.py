@@ -48,8 +48,12 @@ def _speed(trace: Trace) -> np.ndarray:
     return np.hypot(v[:, 0], v[:, 1])
 
 
-def steady_sliding_mask(trace: Trace, edge_s: float = 0.1) -> np.ndarray:
-    """Boolean mask of the ticks of steady sliding (see the module docstring)."""
+def steady_sliding_mask(trace: Trace, edge_s: float = 0.1, min_speed_m_s: float = 1e-3) -> np.ndarray:
+    """Boolean mask of the ticks of steady sliding (see the module docstring).
+
+    ``min_speed_m_s``: sliding means at least this speed over the skin (1 mm/s), whatever
+    the percentile says (a press only trembles).
+    """
     n = len(trace)
     if n == 0:
         return np.zeros(0, dtype=bool)
@@ -57,7 +61,7 @@ def steady_sliding_mask(trace: Trace, edge_s: float = 0.1) -> np.ndarray:
     speed = ndimage.uniform_filter1d(_speed(trace), size=max(1, int(round(0.05 / trace.period_s))))
     if not contact.any():
         return np.zeros(n, dtype=bool)
-    moving = speed >= 0.5 * float(np.percentile(speed[contact], 90))
+    moving = speed >= max(min_speed_m_s, 0.5 * float(np.percentile(speed[contact], 90)))
     mask = contact & moving
     edge = int(round(edge_s / trace.period_s))
     if edge > 0:

@@ -286,13 +286,17 @@ class ServoLoop:
         except DeviceError as exc:
             return self._device_fault(f"read failed: {type(exc).__name__}: {exc}")
         px, py, pz = (float(c) for c in state.position_m)
+        finite = math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)
         if state.velocity_m_s is None:
-            vx, vy, vz = self._velocity.update(px, py, pz)
+            if finite:
+                vx, vy, vz = self._velocity.update(px, py, pz)
+            else:
+                self._velocity = _VelocityEstimator(self.period_s)
+                vx = vy = vz = 0.0
         else:
             vx, vy, vz = (float(c) for c in state.velocity_m_s)
         safety = self.safety
-        if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)
-                and math.isfinite(vx) and math.isfinite(vy) and math.isfinite(vz)):
+        if not (finite and math.isfinite(vx) and math.isfinite(vy) and math.isfinite(vz)):
             self.nan_trips += 1
             self.proxy = FREE
             render_force = (math.nan, math.nan, math.nan)

@@ -16,12 +16,7 @@ import sys
 import warnings
 from pathlib import Path
 
-__all__ = ["add_arguments", "run", "build_session", "STROKE_OVERHEAD_S"]
-
-#: Time of a stroke outside its work phase (hover, approach, lift-off, hover), seconds.
-STROKE_OVERHEAD_S = 0.3 + 0.6 + 0.4 + 0.3
-#: Fraction of the patch (per side) a raster or line covers, centred.
-COVER_FRACTION = 0.7
+__all__ = ["add_arguments", "run", "build_session"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -70,17 +65,21 @@ def _positive(name: str, value: float | None) -> None:
         raise ValueError(f"{name} must be positive, got {value!r}")
 
 
-def build_session(args: argparse.Namespace):
+def build_session(args: argparse.Namespace) -> dict:
     """Heightfield, scene, surface, device and parameters from the command line.
 
-    Returns a dict with keys ``heightfield``, ``scene``, ``surface``, ``device``,
-    ``render_params``, ``duration_s``, ``warnings``.
+    Returns a dict with keys ``heightfield``, ``heightfield_path``, ``scene``, ``surface``,
+    ``device`` (not yet opened), ``render_params``, ``duration_s``, ``warnings``, ``uri``,
+    ``is_sim``.  Raises ``ValueError`` naming the option for bad values.
     """
     from depth.heightfield import load_heightfield
+    from devices.base import load_profile
     from devices.registry import open_device
+    from devices.sim import _parse_query
     from palpation.render import RenderParams, check_params
     from palpation.samples import sample_heightfield_path
     from palpation.scene import DEFAULT_HEIGHT_GAIN, DEFAULT_SCALE, build_surface, place_heightfield
+    from palpation.simulate import stroke_device
     from palpation.surface import SurfaceParams
 
     for name in ("speed_mm_s", "force_n", "duration_s", "stiffness_n_per_mm", "scale", "height_gain"):
@@ -89,21 +88,20 @@ def build_session(args: argparse.Namespace):
         raise ValueError(f"--lines must be >= 1, got {args.lines}")
     if not (math.isfinite(args.bandlimit_um) and args.bandlimit_um >= 0):
         raise ValueError(f"--bandlimit-um must be >= 0, got {args.bandlimit_um!r}")
+    if not (math.isfinite(args.damping_n_s_per_m) and args.damping_n_s_per_m >= 0):
+        raise ValueError(f"--damping-n-s-per-m must be >= 0, got {args.damping_n_s_per_m!r}")
     mu_s, mu_k = _friction(args.friction)
     hf_path = Path(args.heightfield) if args.heightfield else sample_heightfield_path()
     hf = load_heightfield(hf_path)
     uri = args.device or f"sim:{args.stroke}"
-    is_sim = uri.split(":", 1)[0] == "sim"
-    device_options: dict = {}
-    device = open_device(uri) if not is_sim else None
+    scheme, _, rest = uri.partition(":")
+    is_sim = scheme == "sim"
     if is_sim:
-        from devices.sim import HandParams, _parse_query
-
-        kind, query = _parse_query(uri.split(":", 1)[1] or args.stroke)
-        from devices.base import load_profile
-
+        kind, query = _parse_query(rest or args.stroke)
         info = load_profile(str(query.get("profile", "sim")))
+        device = None
     else:
+        device = open_device(uri)
         info = device.info
     scene = place_heightfield(hf, info, scale=args.scale or DEFAULT_SCALE,
                               height_gain=args.height_gain or DEFAULT_HEIGHT_GAIN)
@@ -115,35 +113,17 @@ def build_session(args: argparse.Namespace):
         messages = check_params(params, info)
     duration = args.duration_s
     if is_sim:
-        height_m, width_m = hf.extent_m
-        mx, my = (1 - COVER_FRACTION) / 2 * width_m, (1 - COVER_FRACTION) / 2 * height_m
-        lo = scene.to_device([mx, my, 0.0])
-        hi = scene.to_device([width_m - mx, height_m - my, 0.0])
-        hand_k = HandParams().hand_stiffness_n_per_m
-        device_options = {
-            "region_m": (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])),
-            "contact_z_m": surface.max_height,
-            "press_z_m": surface.min_height - 2.0 * args.force_n / hand_k - 0.001,
-            "speed_m_s": args.speed_mm_s * 1e-3 * scene.scale,
-            "force_n": args.force_n,
-            "lines": args.lines,
-            "seed": args.seed,
-        }
-        if duration is not None:
-            if duration <= STROKE_OVERHEAD_S:
-                raise ValueError(f"--duration-s must exceed {STROKE_OVERHEAD_S:g} s (approach and lift-off), got {duration:g}")
-            device_options["work_s"] = duration - STROKE_OVERHEAD_S
-            if kind == "press":
-                device_options["hold_s"] = duration - STROKE_OVERHEAD_S
-        device_options.update(query)  # explicit URI parameters win
-        from devices.sim import open_sim
-
-        device = open_sim(uri.split(":", 1)[1] or args.stroke, **{k: v for k, v in device_options.items() if k not in query})
+        # URI parameters win over the options (force_n, lines, seed; others pass through).
+        force_n = float(query.pop("force_n", args.force_n))
+        lines = int(query.pop("lines", args.lines))
+        seed = int(query.pop("seed", args.seed))
+        device = stroke_device(surface, scene, hf, kind, args.speed_mm_s, force_n, lines, seed, duration, **query)
     elif duration is None:
         duration = 10.0
     return {
         "heightfield": hf, "heightfield_path": hf_path, "scene": scene, "surface": surface, "device": device,
-        "render_params": params, "duration_s": duration, "warnings": messages, "uri": uri, "is_sim": is_sim,
+        "render_params": params, "duration_s": duration if not is_sim else None, "warnings": messages,
+        "uri": uri, "is_sim": is_sim,
     }
 
 
@@ -209,9 +189,10 @@ def _print_summary(s: dict, out_dir: Path) -> None:
         f"palpate: {s['ticks']} ticks ({s['duration_s']:.2f} s), in contact {100 * s['contact_fraction']:.0f} % of the time",
         f"  force: mean {s['mean_contact_force_n']:.3f} N in contact, max {s['max_force_n']:.3f} N, "
         f"largest tick-to-tick step {s['max_force_step_n'] * 1e3:.1f} mN",
-        f"  sliding: high-frequency force (> {s['hf_cutoff_hz']:g} Hz) {s['hf_force_rms_n'] * 1e3:.2f} mN rms, "
-        f"texture fidelity {s['texture_fidelity']:.2f}",
-        f"  passivity: contact work on the stylus {s['contact_work_j'] * 1e3:+.3f} mJ over the stroke",
+        (f"  sliding ({100 * s['sliding_fraction']:.0f} % of the time): high-frequency force "
+         f"(> {s['hf_cutoff_hz']:g} Hz) {s['hf_force_rms_n'] * 1e3:.2f} mN rms, texture fidelity {s['texture_fidelity']:.2f}")
+        if s["texture_fidelity"] is not None else "  sliding: none (no steady sliding in this stroke)",
+        f"  passivity: contact work on the stylus {s['contact_work_j'] * 1e3:+.4f} mJ over the stroke",
     ]
     if s.get("fault"):
         lines.append(f"  FAULT: {s['fault']}")

@@ -257,7 +257,7 @@ class SimulatedStylus(HapticDevice):
     @property
     def finished(self) -> bool:
         """Whether the stroke (approach, work, lift-off, hover) is over."""
-        return self.t_s >= self.schedule.duration_s
+        return self.t_s >= self.schedule.duration_s - 1e-9
 
     @property
     def true_position_m(self) -> np.ndarray:
@@ -267,6 +267,7 @@ class SimulatedStylus(HapticDevice):
     def _reset(self) -> None:
         tx, ty, tz, *_ = self.schedule.at(0.0)
         self.t_s = 0.0
+        self._ticks = 0
         self._x = [tx, ty, tz]
         self._v = [0.0, 0.0, 0.0]
         self._f = (0.0, 0.0, 0.0)
@@ -361,7 +362,8 @@ class SimulatedStylus(HapticDevice):
             x[1] += v[1] * h
             x[2] += v[2] * h
             t += h
-        self.t_s = t
+        self._ticks += 1
+        self.t_s = self._ticks * dt  # no drift from summing substeps
         q = self._quantise(x)
         alpha = 1.0 - math.exp(-2 * math.pi * hp.velocity_cutoff_hz * dt)
         for i in range(3):

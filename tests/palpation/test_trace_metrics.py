@@ -1,0 +1,96 @@
+"""Trace recording and files, and the metric definitions on synthetic traces."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from palpation import metrics
+from palpation.scene import Scene
+from palpation.surface import Surface
+from palpation.trace import COLUMNS, Trace, TraceRecorder, load_trace, save_trace
+
+T = 1e-3
+
+
+def synthetic(n: int = 2000, **columns) -> Trace:
+    data = np.zeros((n, len(COLUMNS)))
+    trace = Trace(data, {"period_s": T})
+    trace["t_s"][:] = np.arange(n) * T
+    for name in ("contact", "engaged", "safety_scale"):
+        trace[name][:] = 1.0
+    trace["velocity_x_m_s"][:] = 0.01
+    trace["device_x_m"][:] = np.arange(n) * T * 0.01
+    for name, values in columns.items():
+        trace[name][:] = values
+    return trace
+
+
+def test_recorder_grows_and_keeps_rows():
+    recorder = TraceRecorder(capacity=16)
+    for k in range(100):
+        recorder.append((float(k),) * len(COLUMNS))
+    trace = recorder.trace()
+    assert len(trace) == 100 and trace["force_z_n"][99] == 99.0
+
+
+def test_save_and_load_round_trip(tmp_path):
+    trace = synthetic(50, force_z_n=np.linspace(0, 1, 50))
+    npz, csv_path = save_trace(trace, tmp_path)
+    back = load_trace(npz)
+    assert np.array_equal(back.data, trace.data) and back.metadata["period_s"] == T
+    assert csv_path.read_text().splitlines()[0] == ",".join(COLUMNS)
+    np.savez(tmp_path / "other.npz", z=np.zeros(3))
+    with pytest.raises(ValueError, match="not a force trace"):
+        load_trace(tmp_path / "other.npz")
+
+
+def test_hf_force_rms_measures_only_what_is_above_the_cutoff():
+    t = np.arange(2000) * T
+    low = 0.5 * np.sin(2 * np.pi * 20 * t)
+    high = 0.01 * np.sin(2 * np.pi * 250 * t)
+    trace = synthetic(force_z_n=1.0 + low + high)
+    mask = np.ones(2000, dtype=bool)
+    assert metrics.hf_force_rms(trace, cutoff_hz=100.0, mask=mask) == pytest.approx(0.01 / np.sqrt(2), rel=0.05)
+
+
+def test_max_force_step():
+    force = np.zeros(100)
+    force[40:] = 0.3
+    trace = synthetic(100, force_x_n=force)
+    assert metrics.max_force_step(trace) == pytest.approx(0.3)
+    mask = np.ones(100, dtype=bool)
+    mask[38:42] = False
+    assert metrics.max_force_step(trace, mask) == 0.0
+
+
+def test_texture_fidelity_is_one_for_a_force_that_follows_the_slope():
+    x = np.arange(400) * 1e-5
+    z = 20e-6 * np.sin(2 * np.pi * x / 1e-3)
+    clean = Surface(np.tile(z, (4, 1)), (1e-5, 1e-5))
+    xs = np.mod(np.arange(2000) * T * 0.02, x[-1])  # 20 mm/s along x: the 1 mm wave at 20 Hz
+    _, gx, _ = clean.sample(xs, np.full_like(xs, 1.5e-5))
+    trace = synthetic(force_z_n=1.0, force_x_n=-gx, device_x_m=xs, device_y_m=1.5e-5, velocity_x_m_s=0.02)
+    mask = np.zeros(2000, dtype=bool)
+    mask[100:900] = True  # one pass, before the wrap-around
+    assert metrics.texture_fidelity(trace, clean, mask=mask) > 0.99
+    flipped = synthetic(force_z_n=1.0, force_x_n=gx, device_x_m=xs, device_y_m=1.5e-5, velocity_x_m_s=0.02)
+    assert metrics.texture_fidelity(flipped, clean, mask=mask) < -0.99
+
+
+def test_contact_work_is_force_times_displacement_in_the_device_frame():
+    n = 11
+    trace = synthetic(n, force_z_n=2.0, device_z_m=np.linspace(0, 1e-3, n))
+    scene = Scene(scale=4.0, height_gain=2.0)
+    assert metrics.contact_work(trace, scene) == pytest.approx(2.0 * 1e-3 * 8.0)
+
+
+def test_steady_sliding_excludes_contact_edges_and_standstill():
+    n = 2000
+    contact = np.zeros(n)
+    contact[200:1800] = 1
+    speed = np.full(n, 0.01)
+    speed[900:1000] = 0.0
+    mask = metrics.steady_sliding_mask(synthetic(n, contact=contact, velocity_x_m_s=speed))
+    assert not mask[:300].any() and not mask[1700:].any()
+    assert not mask[880:1020].any() and mask[400:800].all()

@@ -45,7 +45,7 @@ import numpy as np
 
 from devices.base import DeviceDisconnected, DeviceInfo, DeviceState, HapticDevice, load_profile
 
-__all__ = ["Stroke", "SimulatedStylus", "HandParams", "open_sim", "STROKES"]
+__all__ = ["Stroke", "SimulatedStylus", "HandParams", "open_sim", "STROKES", "STROKE_OVERHEAD_S"]
 
 STROKES = ("raster", "line", "press")
 
@@ -161,6 +161,10 @@ class Stroke:
         return _Schedule(knots, work_start, work_end)
 
 
+#: Duration of a default stroke outside its work phase (hover, approach, lift-off, hover), s.
+STROKE_OVERHEAD_S = 2 * Stroke.hover_s + Stroke.approach_s + Stroke.lift_s
+
+
 class _Schedule:
     """Piecewise-linear target with a moving segment pointer (cheap per tick)."""
 
@@ -253,7 +257,7 @@ class SimulatedStylus(HapticDevice):
     @property
     def finished(self) -> bool:
         """Whether the stroke (approach, work, lift-off, hover) is over."""
-        return self.t_s >= self.schedule.duration_s
+        return self.t_s >= self.schedule.duration_s - 1e-9
 
     @property
     def true_position_m(self) -> np.ndarray:
@@ -263,6 +267,7 @@ class SimulatedStylus(HapticDevice):
     def _reset(self) -> None:
         tx, ty, tz, *_ = self.schedule.at(0.0)
         self.t_s = 0.0
+        self._ticks = 0
         self._x = [tx, ty, tz]
         self._v = [0.0, 0.0, 0.0]
         self._f = (0.0, 0.0, 0.0)
@@ -357,7 +362,8 @@ class SimulatedStylus(HapticDevice):
             x[1] += v[1] * h
             x[2] += v[2] * h
             t += h
-        self.t_s = t
+        self._ticks += 1
+        self.t_s = self._ticks * dt  # no drift from summing substeps
         q = self._quantise(x)
         alpha = 1.0 - math.exp(-2 * math.pi * hp.velocity_cutoff_hz * dt)
         for i in range(3):

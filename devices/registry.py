@@ -38,9 +38,9 @@ def open_device(uri: str, **options: Any) -> HapticDevice:
     """
     if not isinstance(uri, str) or ":" not in uri:
         raise UnknownDeviceURI(
-            f"device URI must look like 'scheme:rest' (schemes: {', '.join(sorted(SCHEMES))}), got {uri!r}"
+            f"device URI must look like 'scheme:rest' (schemes: {', '.join(SCHEMES)}), got {uri!r}"
         )
     scheme, rest = uri.split(":", 1)
     if scheme not in SCHEMES:
-        raise UnknownDeviceURI(f"unknown device scheme {scheme!r} in {uri!r}; known: {', '.join(sorted(SCHEMES))}")
+        raise UnknownDeviceURI(f"unknown device scheme {scheme!r} in {uri!r}; known: {', '.join(SCHEMES)}")
     return _opener(scheme)(rest, **options)

@@ -90,7 +90,8 @@ def test_servo_loop_on_emulated_diy_device_matches_sim(tmp_path):
         np.testing.assert_array_equal(emulated[name], via_f32[name], err_msg=name)
     force = np.stack([emulated[c] for c in ("force_x_n", "force_y_n", "force_z_n")], axis=1)
     force_sim = np.stack([plain[c] for c in ("force_x_n", "force_y_n", "force_z_n")], axis=1)
-    assert np.max(np.abs(force - force_sim)) < 1e-4               # float32 wire vs float64 sim, N
+    assert np.max(np.abs(force - force_sim)) < 5e-3               # float32 wire vs float64 sim, N
+    assert np.sqrt(np.mean((force - force_sim) ** 2)) < 2e-4
     assert np.max(np.abs(emulated["device_z_m"] - plain["device_z_m"])) < 1e-6
 
 

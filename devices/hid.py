@@ -227,7 +227,8 @@ class HidHapticDevice(LinkDevice):
 
     def _read_report(self, timeout_ms: int) -> list[int]:
         try:
-            data = self._handle().read(REPORT_SIZE, timeout_ms) if timeout_ms > 0 else self._handle().read(REPORT_SIZE)
+            handle = self._handle()
+            data = handle.read(REPORT_SIZE, timeout_ms) if timeout_ms > 0 else handle.read(REPORT_SIZE)
         except (OSError, ValueError) as exc:
             raise DeviceDisconnected(f"{self.label} went away: {exc}") from exc
         return data or []

@@ -27,7 +27,7 @@ import numpy as np
 
 from devices.base import (DeviceDisconnected, DeviceError, DeviceInfo, DeviceState, DeviceTimeout,
                           HapticDevice)
-from devices.guard import PositionGuard
+from devices.guard import EncoderGlitch, PositionGuard
 
 __all__ = ["LinkDevice", "option_float"]
 
@@ -162,10 +162,7 @@ class LinkDevice(HapticDevice):
     def read(self) -> DeviceState:
         self._require_open()
         try:
-            if self._resync:
-                self._flush()
-                self._resync = False
-                self._pending = False
+            self._resync_if_needed()
             if not self._pending:
                 self._send_poll()
                 self._pending = True
@@ -230,10 +227,7 @@ class LinkDevice(HapticDevice):
 
     def _exchange_force(self, force: np.ndarray) -> None:
         """Send ``force``, first collecting an answer still in flight."""
-        if self._resync:
-            self._flush()
-            self._resync = False
-            self._pending = False
+        self._resync_if_needed()
         if self._pending:
             state = self._receive_state(time.monotonic() + self.timeout_s)
             self._pending = False
@@ -243,16 +237,25 @@ class LinkDevice(HapticDevice):
         self._force = force.copy()
         self._pending = self.answers_force
 
+    def _resync_if_needed(self) -> None:
+        """After an error, drop what is buffered: no stale answer is taken for a new one."""
+        if self._resync:
+            self._flush()
+            self._resync = False
+            self._pending = False
+
+    def _drop_link(self) -> None:
+        """The device is gone: nothing more goes out through this link until reconnect()."""
+        self.stats["disconnects"] += 1
+        self._is_open = False
+        self._pending = False
+        self._disconnect()
+
     def _fail(self, exc: DeviceError) -> None:
         """Make the failure safe: zero the force if the link still works, else drop it."""
-        from devices.guard import EncoderGlitch
-
         self._force = np.zeros(3)
         if isinstance(exc, DeviceDisconnected):
-            self.stats["disconnects"] += 1
-            self._is_open = False
-            self._pending = False
-            self._disconnect()
+            self._drop_link()
             return
         if isinstance(exc, DeviceTimeout):
             self.stats["timeouts"] += 1
@@ -266,9 +269,6 @@ class LinkDevice(HapticDevice):
                 self._receive_state(time.monotonic() + self.timeout_s)
                 self._pending = False
         except DeviceDisconnected:
-            self.stats["disconnects"] += 1
-            self._is_open = False
-            self._pending = False
-            self._disconnect()
+            self._drop_link()
         except DeviceError:
             self._resync = True

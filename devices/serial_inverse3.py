@@ -228,6 +228,8 @@ class Inverse3Device(LinkDevice):
             if not data:
                 return None
             self._messages.extend(self._parser.feed(data))
+            self.stats["heartbeats"] = self._parser.heartbeats
+            self.stats["garbage_bytes"] = self._parser.garbage_bytes
         return self._messages.pop(0)
 
     def _await(self, kind: str, deadline: float) -> Any:

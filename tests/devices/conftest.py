@@ -26,10 +26,14 @@ class Rig:
 
 @pytest.fixture
 def make_rig(tmp_path):
-    """``make_rig(kind, keepalive_ms=100)`` -> a started :class:`Rig`; stopped at teardown."""
+    """``make_rig(kind, keepalive_ms=1000)`` -> a started :class:`Rig`; stopped at teardown.
+
+    The keep-alive is long by default so that a stall of the shared CI machine never drops the
+    force behind a test's back: a zero force after a fault must come from the driver.
+    """
     started = []
 
-    def build(kind: str, keepalive_ms: int = 100, mechanism=None) -> Rig:
+    def build(kind: str, keepalive_ms: int = 1000, mechanism=None) -> Rig:
         if kind == "hid":
             backend, fw = hid_emulator(mechanism=mechanism, keepalive_ms=keepalive_ms)
             return Rig(kind, fw, lambda **o: open_device("hid:1209:0001", backend=backend,

@@ -24,7 +24,7 @@ def test_diy_hello_reports_name_dof_workspace_and_force_limit(make_rig):
         assert info.name == "DIY emulator" and info.dof == 3
         assert info.max_force_n == pytest.approx(3.3, rel=1e-6)
         np.testing.assert_allclose(info.workspace_min_m, [-0.05] * 3, rtol=1e-6)
-        assert info.extra["keepalive_ms"] == 100
+        assert info.extra["keepalive_ms"] == 1000
 
 
 def test_diy_device_time_and_status_bits_come_through(make_rig):

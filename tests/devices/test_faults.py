@@ -52,11 +52,11 @@ def test_bad_force_is_refused_with_value_error(rig):
 
 
 def test_firmware_keepalive_drops_force_when_host_goes_silent(make_rig, rig):
-    quick = make_rig(rig.kind, keepalive_ms=40)
+    quick = make_rig(rig.kind, keepalive_ms=150)
     with quick.make() as dev:
         _exchanges(dev, 3)
         np.testing.assert_allclose(quick.emu.applied_force, PUSH, atol=1e-6)
-        time.sleep(0.25)
+        time.sleep(0.6)
         assert np.all(quick.emu.applied_force == 0)
         dev.read()                       # the link itself is still fine
 

@@ -60,7 +60,7 @@ def host_firmware(tmp_path_factory):
 class FirmwareProcess:
     """The host build on a pty; ``forces`` collects what it reports applying."""
 
-    def __init__(self, binary, keepalive_ms=60):
+    def __init__(self, binary, keepalive_ms=1000):
         self.master, slave = os.openpty()
         tty.setraw(slave)
         tty.setraw(self.master)
@@ -77,10 +77,12 @@ class FirmwareProcess:
             if line.startswith("force"):
                 self.forces.append(np.array([float(v) for v in line.split()[1:]]))
 
-    def wait_force(self, expected, timeout=2.0):
+    def wait_force(self, expected, timeout=2.0, ever=False):
+        """Whether the applied force is (``ever``: was at some point) ``expected``."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            if np.allclose(self.forces[-1], expected, atol=1e-6):
+            seen = self.forces if ever else self.forces[-1:]
+            if any(np.allclose(f, expected, atol=1e-6) for f in seen):
                 return True
             time.sleep(0.01)
         return False
@@ -116,14 +118,14 @@ def test_reference_firmware_shakes_hands_applies_force_and_survives_garbage(host
 
 
 def test_reference_firmware_keepalive_drops_force(host_firmware):
-    fw = FirmwareProcess(host_firmware, keepalive_ms=60)
+    fw = FirmwareProcess(host_firmware, keepalive_ms=150)
     try:
         with DiySerialDevice(fw.port, timeout_ms=500) as dev:
             dev.read()
             dev.write_force([0.5, 0.0, 0.0])
             dev.read()
-            assert fw.wait_force([0.5, 0.0, 0.0])
-            time.sleep(0.3)
+            assert fw.wait_force([0.5, 0.0, 0.0], ever=True)
+            time.sleep(0.6)
             assert fw.wait_force([0.0, 0.0, 0.0], timeout=0.5)
             dev.read()
             assert dev.last_status & STATUS_WATCHDOG

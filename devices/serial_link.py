@@ -9,7 +9,10 @@ transport failure into a :class:`devices.base.DeviceError`:
 * a write that blocks past its deadline -> :class:`DeviceTimeout`.
 
 URI: ``serial:<port>[?protocol=inverse3|diy|auto&timeout_ms=100&baud=...]``; ``auto`` (the
-default) shakes hands in the DIY protocol first and falls back to the Inverse3 wake-up.
+default) sends the Inverse3 wake-up first and the DIY hello only if nothing answered.  That
+order is a safety choice: the wake-up is one byte 0x0A, which DIY firmware ignores (it acts
+only on 0x00-delimited frames with a valid CRC), whereas DIY frames sent to an Inverse3 could
+contain its unchecked force header 0x2A followed by 12 bytes it would take for a force.
 Reads use ``select`` on the port's file descriptor (POSIX: Linux and macOS).
 """
 
@@ -166,7 +169,7 @@ def open_serial(rest: str, **options: Any) -> HapticDevice:
 
 
 class AutoSerialDevice(HapticDevice):
-    """A serial device whose protocol is found at ``open()``: DIY hello first, then Inverse3."""
+    """A serial device whose protocol is found at ``open()``: Inverse3 wake-up, then DIY hello."""
 
     def __init__(self, port: str, **options: Any) -> None:
         self.port = port
@@ -177,9 +180,8 @@ class AutoSerialDevice(HapticDevice):
         from devices.serial_diy import DiySerialDevice
         from devices.serial_inverse3 import Inverse3Device
 
-        opts = dict(self.options)
-        opts.setdefault("handshake_timeout_s", 1.0)
-        return [DiySerialDevice(self.port, **opts), Inverse3Device(self.port, **opts)]
+        inverse3_opts = {"handshake_timeout_s": 0.5, **self.options}
+        return [Inverse3Device(self.port, **inverse3_opts), DiySerialDevice(self.port, **self.options)]
 
     @property
     def inner(self) -> HapticDevice:

@@ -143,3 +143,20 @@ def test_palpate_device_command_reports_a_missing_device(tmp_path, capsys):
     code = main(["--device", f"serial:{tmp_path / 'absent'}?protocol=diy", "--out", str(tmp_path / "o")])
     assert code == 2
     assert "cannot open serial port" in capsys.readouterr().err
+
+
+def test_palpate_device_command_reports_an_unplug_and_leaves_zero_force(tmp_path, capsys):
+    import threading
+
+    session = _session(tmp_path)
+    emu, _ = _emulated(tmp_path, session)
+    with emu:
+        timer = threading.Timer(1.2, emu.unplug)
+        timer.start()
+        code = main(["--device", f"serial:{emu.port}?protocol=diy", "--duration-s", "3",
+                     "--out", str(tmp_path / "unplugged"), "--no-plot"])
+        timer.join()
+        assert np.all(emu.applied_force == 0)
+    out = capsys.readouterr().out
+    assert code == 1
+    assert "FAULT" in out and "DeviceDisconnected" in out

@@ -24,7 +24,9 @@ import time
 from typing import Any
 from urllib.parse import parse_qsl
 
-from devices.base import DeviceDisconnected, DeviceError, DeviceTimeout, HapticDevice
+import numpy as np
+
+from devices.base import DeviceDisconnected, DeviceError, DeviceInfo, DeviceState, DeviceTimeout, HapticDevice
 
 __all__ = ["SerialLink", "open_serial", "parse_serial_uri", "PERMISSION_HINT"]
 
@@ -190,7 +192,7 @@ class AutoSerialDevice(HapticDevice):
         return self._inner
 
     @property
-    def info(self):
+    def info(self) -> DeviceInfo:
         return self.inner.info
 
     @property
@@ -217,10 +219,10 @@ class AutoSerialDevice(HapticDevice):
         if self._inner is not None:
             self._inner.close()
 
-    def read(self):
+    def read(self) -> DeviceState:
         return self.inner.read()
 
-    def write_force(self, force_n) -> None:
+    def write_force(self, force_n: np.ndarray) -> None:
         self.inner.write_force(force_n)
 
     def reconnect(self, timeout_s: float = 5.0, interval_s: float = 0.1) -> None:

@@ -213,3 +213,21 @@ def test_fuzz_emulated_firmware_decoders_never_raise(chunks):
         for frame in diy_fw.feed(chunk, 0.0) + inv_fw.feed(chunk, 0.0):
             assert isinstance(frame, bytes)
         hid_fw.host_write(chunk)
+
+
+def test_inverse3_parser_recovers_every_state_behind_random_noise():
+    """2000 seeded trials: 40 random bytes, then a real state frame; the state must come out
+    exactly once and unchanged (the protocol has no checksum: this is what the header
+    resynchronisation and the look-ahead buy)."""
+    from devices.serial_inverse3 import HEARTBEAT, STATE
+
+    rng = np.random.default_rng(6)
+    truth = (0.01, -0.15, 0.12, 0.05, 0.0, -0.02)
+    frame = bytes([STATE]) + struct.pack("<6f", *truth)
+    for _ in range(2000):
+        parser = Inverse3Parser()
+        parser.expect = frozenset({STATE, HEARTBEAT})
+        states = [v for k, v in parser.feed(rng.integers(0, 256, 40, dtype=np.uint8).tobytes() + frame)
+                  if k == "state"]
+        assert len(states) == 1
+        np.testing.assert_allclose(np.r_[states[0][0], states[0][1]], truth, atol=1e-7)

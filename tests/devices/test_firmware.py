@@ -108,6 +108,7 @@ def test_reference_firmware_shakes_hands_applies_force_and_survives_garbage(host
             dev.read()
             assert fw.wait_force([0.0, 0.0, 2.0])
             dev._link.write(bytes(range(1, 200)) + b"\x00\x07\x07\x07\x00")        # noise on the line
+            dev._link.write(np.random.default_rng(1).integers(0, 256, 4096, dtype=np.uint8).tobytes())
             for _ in range(5):
                 dev.read()
                 dev.write_force([0.0, 0.0, 0.5])

@@ -15,6 +15,7 @@ from typing import Sequence
 
 #: command name -> (module under palpation.commands, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
+    "bench-servo": ("bench_servo", "benchmark the servo tick (compute time) and real-time pacing"),
 }
 
 RUN_MODULE = "run"

@@ -80,11 +80,13 @@ def simulate(hf: Heightfield, stroke: str = "raster", speed_mm_s: float = 10.0, 
              scale: float = DEFAULT_SCALE, height_gain: float = DEFAULT_HEIGHT_GAIN, lines: int = 5,
              seed: int = 0, duration_s: float | None = None, realtime: bool = False,
              profile: str = "sim", safety_params: SafetyParams | None = None,
-             passivity: bool = True, metadata: dict | None = None, **options) -> Simulation:
+             passivity: bool = True, metadata: dict | None = None,
+             clock: SimulatedClock | RealTimeClock | None = None, **options) -> Simulation:
     """Place ``hf``, build its surface, stroke it with the simulated stylus, return the trace.
 
     ``profile`` names the device profile the simulated stylus takes its limits from;
-    ``options`` go to :func:`devices.sim.open_sim` (e.g. ``hold_s``, ``tremor_m``).
+    ``options`` go to :func:`devices.sim.open_sim` (e.g. ``hold_s``, ``tremor_m``);
+    ``clock`` overrides the clock ``realtime`` chooses.
     """
     info = load_profile(profile)
     scene = place_heightfield(hf, info, scale=scale, height_gain=height_gain)
@@ -96,6 +98,7 @@ def simulate(hf: Heightfield, stroke: str = "raster", speed_mm_s: float = 10.0, 
     with device:
         loop = ServoLoop(device, surface, render_params, scene=scene, safety_params=safety_params,
                          recorder=recorder, passivity=passivity)
-        clock = RealTimeClock(info.period_s) if realtime else SimulatedClock(info.period_s)
+        if clock is None:
+            clock = RealTimeClock(info.period_s) if realtime else SimulatedClock(info.period_s)
         result = loop.run(clock)
     return Simulation(recorder.trace(), scene, surface, result, device, loop)

@@ -96,3 +96,36 @@ def test_bundled_sample_is_a_valid_heightfield_of_the_right_size_class(tmp_path)
     assert sample_heightfield_path().stat().st_size < 1_000_000
     regenerated = load_heightfield(make_sample_heightfield(tmp_path / "sample.npz", shape=(64, 64)))
     assert regenerated.metadata["generator"] == "palpation.samples.make_sample_heightfield"
+
+
+def test_ctrl_c_saves_the_trace_so_far_and_leaves_zero_force(small_hf, tmp_path, monkeypatch, capsys):
+    from palpation import servo
+
+    real_step = servo.ServoLoop.step
+    calls = {"n": 0}
+
+    def step(self, *args):
+        calls["n"] += 1
+        if calls["n"] == 1200:
+            raise KeyboardInterrupt
+        return real_step(self, *args)
+
+    monkeypatch.setattr(servo.ServoLoop, "step", step)
+    written = []
+    from devices import sim
+
+    real_write = sim.SimulatedStylus.write_force
+    monkeypatch.setattr(sim.SimulatedStylus, "write_force", lambda self, f: (written.append(np.array(f)), real_write(self, f)))
+    assert main(["--sim", "--heightfield", str(small_hf), "--out", str(tmp_path), "--no-plot"]) == 130
+    assert "interrupted" in capsys.readouterr().err
+    assert len(load_trace(tmp_path / "trace.npz")) == 1199
+    assert json.loads((tmp_path / "summary.json").read_text())["interrupted"] is True
+    assert np.abs(written[-2]).max() > 0.3 and np.all(written[-1] == 0.0)  # in contact, then zeroed
+
+
+def test_bench_command_runs(tmp_path, capsys):
+    assert main(["bench-servo", "--realtime-s", "0.2", "--compute-s", "2", "--out", str(tmp_path)]) == 0
+    result = json.loads((tmp_path / "bench-servo.json").read_text())
+    assert result["compute"]["servo_step_us"]["median"] > 0
+    assert {"empty_pacing_loop", "servo_loop"} <= set(result["realtime"])
+    assert "ServoLoop.step" in capsys.readouterr().out

@@ -13,9 +13,12 @@ fault-injection test in ``tests/palpation/test_safety.py``):
 * **Ramp-in**: once engaged, the output is scaled by a factor rising linearly from 0 to 1 over
   ``ramp_s`` seconds.
 * **Zero on fault**: :meth:`trip` (called by the loop on a device error, a watchdog overrun,
-  or NaN/inf in the state or the force) makes this and following outputs zero and
-  disengages; after a trip the envelope re-engages by the engage rule and ramps in again.
-  A non-finite force requested is itself a trip.
+  or NaN/inf in the state or the force) makes this output zero.  After a fault the envelope
+  disengages and re-engages by the engage rule (the proxy was lost, so the stylus may be deep
+  in the skin); after a watchdog overrun (``ramp_back=True``: the contact state is intact, the
+  user is where they were) it ramps in again from zero over ``ramp_s``, so a stall on a busy
+  machine does not leave the user without force until they lift off.  A non-finite force
+  requested is itself a trip.
 
 The envelope is plain state and arithmetic on three floats; it never touches the device.
 """
@@ -30,14 +33,32 @@ __all__ = ["SafetyParams", "SafetyEnvelope"]
 
 @dataclass(frozen=True)
 class SafetyParams:
-    """Limits of the safety envelope (SI units); ``max_force_n=None`` means the device's."""
+    """Limits of the safety envelope (SI units).
+
+    Parameters
+    ----------
+    max_force_n : float or None
+        Clamp on the force magnitude, N; ``None`` (default) = the device's ``max_force_n``.
+    max_rate_n_per_s : float
+        Largest force change per second (default 200 N/s: 0.2 N per 1 ms tick; a 1 N press at
+        the default 0.8 N/mm builds up in 5 ms, faster than a stylus touches down).
+    ramp_s : float
+        Ramp-in time after engaging, s (default 0.5; the simulated strokes hover longer than
+        that before touching down).
+    engage_below_n, engage_ticks : float, int
+        Engage once the requested force was below ``engage_below_n`` for ``engage_ticks``
+        consecutive ticks (defaults 0.2 N and 3, as CHAI3D).
+    watchdog_s : float
+        A tick starting later than this against its schedule writes zero (default 5 ms, five
+        periods: the force on the device has been stale that long).
+    """
 
     max_force_n: float | None = None
     max_rate_n_per_s: float = 200.0
     ramp_s: float = 0.5
     engage_below_n: float = 0.2
     engage_ticks: int = 3
-    watchdog_s: float = 0.003
+    watchdog_s: float = 0.005
 
     def __post_init__(self) -> None:
         if self.max_force_n is not None and not (math.isfinite(self.max_force_n) and self.max_force_n > 0):
@@ -86,9 +107,13 @@ class SafetyEnvelope:
         """The last force returned."""
         return self._out
 
-    def trip(self, reason: str) -> tuple[float, float, float]:
-        """A fault: disengage and return zero force (write it).  ``reason`` is kept in ``last_trip``."""
-        self.engaged = False
+    def trip(self, reason: str, ramp_back: bool = False) -> tuple[float, float, float]:
+        """A fault: return zero force (write it).  ``reason`` is kept in ``last_trip``.
+
+        ``ramp_back=False``: disengage (the engage rule applies again); ``True``: stay engaged
+        but ramp in again from zero.
+        """
+        self.engaged = ramp_back
         self.scale = 0.0
         self._low = 0
         self.trips += 1

@@ -27,8 +27,8 @@ has generated energy, before the envelope.
 
 A ``DeviceError`` on read or write: the loop commands zero (best effort) and stops, reporting
 the fault -- it never raises it.  A tick later than the watchdog bound, or NaN/inf in the
-device state or in the rendered force: that tick writes zero and the envelope disengages (it
-re-engages by its engage rule).  On leaving :meth:`run` for any reason -- the end, a fault,
+device state or in the rendered force: that tick writes zero; after NaN the envelope
+disengages (it re-engages by its engage rule), after a late tick it ramps in again.  On leaving :meth:`run` for any reason -- the end, a fault,
 an exception, ``KeyboardInterrupt`` -- the device is commanded to zero.
 """
 
@@ -313,7 +313,7 @@ class ServoLoop:
                 out = safety.trip("non-finite force rendered")
             elif lateness_s > self.safety_params.watchdog_s:
                 self.watchdog_trips += 1
-                out = safety.trip(f"watchdog: tick {lateness_s * 1e3:.2f} ms late")
+                out = safety.trip(f"watchdog: tick {lateness_s * 1e3:.2f} ms late", ramp_back=True)
             else:
                 fx, fy, fz = render_force
                 pc = self.passivity

@@ -167,6 +167,7 @@ def run(args: argparse.Namespace) -> int:
         "safety_trips": loop.safety.trips,
         "watchdog_trips": loop.watchdog_trips,
         "scheduler": result.scheduler if result else "",
+        "realtime": realtime,
         "warnings": session["warnings"],
         "outputs": ["trace.npz", "trace.csv", "summary.json"] + ([] if args.no_plot else ["force_trace.png"]),
     })
@@ -194,6 +195,10 @@ def _print_summary(s: dict, out_dir: Path) -> None:
         if s["texture_fidelity"] is not None else "  sliding: none (no steady sliding in this stroke)",
         f"  passivity: contact work on the stylus {s['contact_work_j'] * 1e3:+.4f} mJ over the stroke",
     ]
+    if s.get("realtime"):
+        late = s["lateness_ms"]
+        lines.append(f"  real time ({s['scheduler']}): lateness median {late['median']:.3f} ms, p99 {late['p99']:.3f} ms, "
+                     f"max {late['max']:.2f} ms; {s['watchdog_trips']} watchdog trip(s)")
     if s.get("fault"):
         lines.append(f"  FAULT: {s['fault']}")
     lines.append(f"  wrote {', '.join(s['outputs'])} to {out_dir}/")

@@ -100,17 +100,20 @@ def test_zero_and_stop_on_write_error(scripted, flat_surface, timeout_error):
     assert np.all(device.written[-1] == 0.0)
 
 
-def test_zero_on_a_late_tick_then_reengage_by_the_engage_rule(scripted, flat_surface):
+def test_zero_on_a_late_tick_then_ramp_back_in(scripted, flat_surface):
     device = scripted(hover_then(0.00125))
-    loop = make_loop(device, flat_surface)
-    for k in range(30):
+    loop = make_loop(device, flat_surface, safety=SafetyParams(ramp_s=0.1))
+    for k in range(200):
         loop.step(k * 1e-3, 0.0)
     assert device.last_force[2] == pytest.approx(1.0)
-    loop.step(0.030, lateness_s=0.010)  # watchdog bound is 5 ms
+    loop.step(0.2, lateness_s=0.010)  # the watchdog bound is 5 ms
     assert np.all(device.last_force == 0.0) and loop.watchdog_trips == 1
-    for k in range(31, 40):
+    loop.step(0.201, lateness_s=0.004)  # late, but within the bound
+    assert device.last_force[2] == pytest.approx(0.01)  # ramping again: T / ramp_s
+    for k in range(202, 400):
         loop.step(k * 1e-3, 0.0)
-    assert np.all(device.last_force == 0.0)  # still pressed 1 N deep: no re-engage
+    fz = np.array(device.written)[200:, 2]
+    assert np.all(np.diff(fz[1:]) >= -1e-12) and fz[-1] == pytest.approx(1.0)
 
 
 def test_watchdog_on_the_real_clock(scripted, flat_surface):

@@ -39,7 +39,7 @@ e.g. ``sim:press?force_n=2&hold_s=1.5`` (keywords of :func:`open_sim`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

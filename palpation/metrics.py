@@ -166,12 +166,16 @@ def contact_work(trace: Trace, scene: Scene) -> float:
 
 
 def summarise(trace: Trace, hf: Heightfield, scene: Scene, cutoff_hz: float = DEFAULT_CUTOFF_HZ) -> dict:
-    """All metrics of a run as a JSON-friendly dict (what ``summary.json`` holds)."""
+    """All metrics of a run as a JSON-friendly dict (what ``summary.json`` holds).
+
+    The sliding metrics are ``None`` when the trace has no steady sliding (a press).
+    """
     n = len(trace)
     contact = trace["contact"] > 0 if n else np.zeros(0, dtype=bool)
     force = trace.vec("force", "n")
     magnitude = np.linalg.norm(force, axis=1) if n else np.zeros(0)
     mask = steady_sliding_mask(trace)
+    sliding = bool(mask.any())
     fidelity = texture_fidelity(trace, clean_slope_surface(hf), cutoff_hz=cutoff_hz, mask=mask)
     late = trace["lateness_s"]
     compute = trace["compute_s"]
@@ -183,9 +187,9 @@ def summarise(trace: Trace, hf: Heightfield, scene: Scene, cutoff_hz: float = DE
         "mean_contact_force_n": float(magnitude[contact].mean()) if contact.any() else 0.0,
         "max_force_n": float(magnitude.max()) if n else 0.0,
         "max_force_step_n": max_force_step(trace),
-        "max_force_step_sliding_n": max_force_step(trace, mask),
+        "max_force_step_sliding_n": max_force_step(trace, mask) if sliding else None,
         "hf_cutoff_hz": cutoff_hz,
-        "hf_force_rms_n": hf_force_rms(trace, cutoff_hz, mask),
+        "hf_force_rms_n": hf_force_rms(trace, cutoff_hz, mask) if sliding else None,
         "texture_fidelity": fidelity if math.isfinite(fidelity) else None,
         "contact_work_j": contact_work(trace, scene),
         "starts_and_ends_out_of_contact": bool(n and not contact[0] and not contact[-1]),

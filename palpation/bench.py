@@ -16,7 +16,9 @@ Real-time pacing (``--realtime-s`` seconds each, one after the other, same proce
        :func:`~palpation.servo.realtime_context` (gc off, SCHED_FIFO when allowed);
     3. a *C pacing loop*: the same hybrid sleep+spin schedule compiled with the system C
        compiler (``cc``) and called through ctypes -- the machine's own jitter, free of
-       CPython (skipped with a note when no compiler is found).
+       CPython (skipped with a note when no compiler is found);
+    4. a *C busy-wait*: the same C loop spinning through the whole period (never sleeping),
+       the best pacing this machine can give.
     Each reports the period (median, p1, p99, max) and the lateness (median, p99, max, share
     of ticks later than 0.5 ms and than the 5 ms watchdog).
 """
@@ -227,9 +229,10 @@ def bench_realtime(seconds: float = 3.0, period_s: float = 1e-3, spin_s: float =
     if library is not None:
         c_late = (ctypes.c_double * n)()
         c_stamps = (ctypes.c_double * n)()
-        with realtime_context():
-            library.pace(n, period_s, spin_s, c_late, c_stamps)
-        out["c_pacing_loop"] = _period_stats(np.ctypeslib.as_array(c_stamps).copy(), np.ctypeslib.as_array(c_late).copy())
+        for key, spin in (("c_pacing_loop", spin_s), ("c_busy_wait", 2 * period_s)):  # spin >= period: never sleeps
+            with realtime_context():
+                library.pace(n, period_s, spin, c_late, c_stamps)
+            out[key] = _period_stats(np.ctypeslib.as_array(c_stamps).copy(), np.ctypeslib.as_array(c_late).copy())
     return out
 
 
@@ -262,7 +265,7 @@ def format_table(result: dict) -> str:
                   f"{'loop':<20}{'period med':>11}{'p1':>7}{'p99':>7}{'max':>8}{'late med':>10}{'p99':>7}{'max':>8}"
                   f"{'>0.5ms':>8}{'>5ms':>7}"]
         for key, label in (("empty_pacing_loop", "empty pacing loop"), ("servo_loop", "servo loop"),
-                           ("c_pacing_loop", "C pacing loop")):
+                           ("c_pacing_loop", "C pacing loop"), ("c_busy_wait", "C busy-wait")):
             if key not in rt:
                 lines.append(f"{label:<20}  ({rt.get('c_pacer_note', 'not run')})")
                 continue

@@ -7,6 +7,7 @@ import warnings
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from devices.base import load_profile
 from palpation.render import FREE, PassivityWarning, RenderParams, check_params, render_contact
@@ -132,3 +133,29 @@ def test_bad_parameters_are_refused():
         RenderParams(mu_static=0.2, mu_kinetic=0.3)
     with pytest.raises(ValueError, match="damping_n_s_per_m"):
         RenderParams(damping_n_s_per_m=float("nan"))
+
+
+@pytest.fixture(scope="module")
+def wavy() -> Surface:
+    """A furrowed surface (0.3 mm waves, 60 µm deep, slopes up to ~1.3) over 8 mm."""
+    x = np.arange(160) * 5e-5
+    xx, yy = np.meshgrid(x, x)
+    z = 3e-5 * (np.sin(2 * np.pi * xx / 3e-4) + np.sin(2 * np.pi * (0.6 * xx + 0.8 * yy) / 4.5e-4))
+    return Surface(z, (5e-5, 5e-5))
+
+
+@settings(max_examples=60, deadline=None)
+@given(x=st.floats(1e-3, 7e-3), y=st.floats(1e-3, 7e-3), depth=st.floats(1e-5, 2e-3),
+       angle=st.floats(0, 2 * np.pi), dz=st.floats(-1, 1))
+def test_no_force_jump_for_a_small_stylus_motion(wavy, x, y, depth, angle, dz):
+    """Frictionless: moving the stylus 1 µm changes the force by at most K x 1 µm x (1 + slope^2
+    + depth x curvature) -- no jumps, however deep the stylus is under a furrow."""
+    z = wavy.height(x, y) - depth
+    step = 1e-6 * np.array([np.cos(angle), np.sin(angle), dz]) / np.sqrt(1 + dz * dz)
+    f0, _ = render_contact(wavy, (x, y, z), STILL, FREE, FRICTIONLESS)
+    f1, _ = render_contact(wavy, (x + step[0], y + step[1], z + step[2]), STILL, FREE, FRICTIONLESS)
+    if min(f0[2], f1[2]) <= 0:
+        return  # touched the surface's edge of contact
+    curvature = 2 * 3e-5 * (2 * np.pi / 3e-4) ** 2
+    bound = K * 1e-6 * (1 + 1.4**2 + 2 * depth * curvature * 1.4 + 1)
+    assert np.linalg.norm(np.subtract(f1, f0)) <= bound

@@ -47,7 +47,7 @@ import numpy as np
 
 from devices.base import DeviceError, HapticDevice
 from palpation.passivity import PassivityController
-from palpation.render import FREE, Proxy, RenderParams, render_contact
+from palpation.render import FREE, Proxy, RenderParams, check_params, render_contact
 from palpation.safety import SafetyEnvelope, SafetyParams
 from palpation.scene import Scene
 from palpation.surface import Surface
@@ -221,6 +221,9 @@ class ServoLoop:
     surface : Surface
         Touchable surface in the device frame (:func:`palpation.scene.build_surface`).
     render_params : RenderParams
+        Checked against the device's profile (:func:`palpation.render.check_params`):
+        ``ValueError`` above its limits, :class:`~palpation.render.PassivityWarning` when the
+        passivity bound is broken.
     scene : Scene, optional
         Used to record positions in the heightfield frame (identity if omitted).
     safety_params : SafetyParams, optional
@@ -240,6 +243,7 @@ class ServoLoop:
         self.device = device
         self.surface = surface
         self.render_params = render_params or RenderParams()
+        check_params(self.render_params, device.info, period_s)
         self.scene = scene or Scene(scale=1.0, height_gain=1.0)
         self.period_s = float(period_s or device.info.period_s)
         self.safety_params = safety_params or SafetyParams()
@@ -261,10 +265,14 @@ class ServoLoop:
     def update_params(self, render_params: RenderParams | None = None, **changes: float) -> None:
         """Queue new contact parameters (a whole :class:`RenderParams` or some fields).
 
-        Applied at the start of the next tick.  Fields are validated now (``ValueError``).
+        Applied at the start of the next tick.  Fields are validated now, and checked against
+        the device's profile (:func:`palpation.render.check_params`: ``ValueError`` for a
+        stiffness or damping above the device's maximum, a warning for a broken passivity bound).
         """
         base = render_params or self._pending or self.render_params
-        self._pending = base.with_changes(**changes) if changes else base
+        params = base.with_changes(**changes) if changes else base
+        check_params(params, self.device.info, self.period_s)
+        self._pending = params
 
     def stop(self) -> None:
         """Ask :meth:`run` to end after the current tick."""

@@ -130,6 +130,7 @@ def build_session(args: argparse.Namespace) -> dict:
 def run(args: argparse.Namespace) -> int:
     """Run the loop, save the outputs, print the summary."""
     from palpation.metrics import summarise
+    from palpation.render import PassivityWarning
     from palpation.servo import RealTimeClock, ServoLoop, SimulatedClock
     from palpation.trace import TraceRecorder, plot_trace, save_trace
 
@@ -150,7 +151,9 @@ def run(args: argparse.Namespace) -> int:
     })
     interrupted = False
     with device:
-        loop = ServoLoop(device, session["surface"], session["render_params"], scene=scene, recorder=recorder)
+        with warnings.catch_warnings():  # already reported above, once
+            warnings.simplefilter("ignore", PassivityWarning)
+            loop = ServoLoop(device, session["surface"], session["render_params"], scene=scene, recorder=recorder)
         clock = RealTimeClock(period) if realtime else SimulatedClock(period)
         try:
             result = loop.run(clock, duration_s=session["duration_s"])

@@ -65,6 +65,9 @@ def test_parameter_updates_apply_between_ticks(scripted, flat_surface):
     assert device.last_force[2] == pytest.approx(1.0)
     with pytest.raises(ValueError, match="stiffness"):
         loop.update_params(stiffness_n_per_m=-1.0)
+    with pytest.raises(ValueError, match="exceeds the scripted's maximum"):
+        loop.update_params(stiffness_n_per_m=5000.0)  # the device's limit is 2000 N/m
+    assert loop.render_params.stiffness_n_per_m == 1000.0
 
 
 def test_velocity_is_estimated_when_the_device_gives_none(scripted, flat_surface):

@@ -131,6 +131,7 @@ def build_session(args: argparse.Namespace) -> dict:
 def run(args: argparse.Namespace) -> int:
     """Run the loop, save the outputs, print the summary."""
     from palpation.metrics import summarise
+    from palpation.render import PassivityWarning
     from palpation.servo import RealTimeClock, ServoLoop, SimulatedClock
     from palpation.trace import TraceRecorder, plot_trace, save_trace
 
@@ -151,7 +152,9 @@ def run(args: argparse.Namespace) -> int:
     })
     interrupted = False
     with device:
-        loop = ServoLoop(device, session["surface"], session["render_params"], scene=scene, recorder=recorder)
+        with warnings.catch_warnings():  # already reported above, once
+            warnings.simplefilter("ignore", PassivityWarning)
+            loop = ServoLoop(device, session["surface"], session["render_params"], scene=scene, recorder=recorder)
         clock = RealTimeClock(period) if realtime else SimulatedClock(period)
         try:
             result = loop.run(clock, duration_s=session["duration_s"])
@@ -168,6 +171,7 @@ def run(args: argparse.Namespace) -> int:
         "safety_trips": loop.safety.trips,
         "watchdog_trips": loop.watchdog_trips,
         "scheduler": result.scheduler if result else "",
+        "realtime": realtime,
         "warnings": session["warnings"],
         "outputs": ["trace.npz", "trace.csv", "summary.json"] + ([] if args.no_plot else ["force_trace.png"]),
     })
@@ -195,6 +199,10 @@ def _print_summary(s: dict, out_dir: Path) -> None:
         if s["texture_fidelity"] is not None else "  sliding: none (no steady sliding in this stroke)",
         f"  passivity: contact work on the stylus {s['contact_work_j'] * 1e3:+.4f} mJ over the stroke",
     ]
+    if s.get("realtime"):
+        late = s["lateness_ms"]
+        lines.append(f"  real time ({s['scheduler']}): lateness median {late['median']:.3f} ms, p99 {late['p99']:.3f} ms, "
+                     f"max {late['max']:.2f} ms; {s['watchdog_trips']} watchdog trip(s)")
     if s.get("fault"):
         lines.append(f"  FAULT: {s['fault']}")
     lines.append(f"  wrote {', '.join(s['outputs'])} to {out_dir}/")

@@ -1,0 +1,142 @@
+"""Where the viewer's state comes from: the live servo process, a replayed trace, or a fixed state.
+
+Every source's :meth:`read` returns a *snapshot*: a dict with the fields of
+:data:`palpation.shared_state.LIVE_STATE` (positions in the heightfield's frame, metres;
+force in newtons; loop statistics), so the viewer draws a replay exactly as it draws a live
+session.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Callable, Mapping, Protocol
+
+import numpy as np
+
+from palpation.shared_state import LIVE_STATE, STATUS_RUNNING, STATUS_STOPPED
+from palpation.viewer.gl_scene import ViewState
+
+__all__ = ["StateSource", "StaticSource", "ReplaySource", "view_state", "empty_snapshot",
+           "TRACE_COLUMNS", "ON_TIME_BOUND_S"]
+
+#: The trace columns a replay needs (the names of ``palpate --sim``'s trace.csv / trace.npz).
+TRACE_COLUMNS = ("t_s", "device_x_m", "device_y_m", "device_z_m", "proxy_x_m", "proxy_y_m", "proxy_z_m",
+                 "force_x_n", "force_y_n", "force_z_n", "contact", "lateness_s")
+
+#: A tick is on time when it starts at most this late against its schedule (half a 1 kHz
+#: period: the force it writes still lands in its own period).
+ON_TIME_BOUND_S = 0.5e-3
+
+
+class StateSource(Protocol):
+    """Anything that gives the newest snapshot."""
+
+    def read(self) -> dict[str, Any]: ...
+
+    def close(self) -> None: ...
+
+
+def empty_snapshot() -> dict[str, Any]:
+    """A snapshot with every field zero (nothing to show yet)."""
+    return LIVE_STATE.unpack(np.zeros(LIVE_STATE.size))
+
+
+def view_state(snapshot: Mapping[str, Any]) -> ViewState:
+    """The drawable part of a snapshot.  Markers are hidden until the first tick has run."""
+    if float(snapshot.get("tick", 0.0)) <= 0:
+        return ViewState()
+    return ViewState(
+        device_m=np.asarray(snapshot["device_m"], dtype=np.float64),
+        proxy_m=np.asarray(snapshot["proxy_m"], dtype=np.float64),
+        force_n=np.asarray(snapshot["force_n"], dtype=np.float64),
+        contact=bool(snapshot["contact"] >= 0.5),
+    )
+
+
+class StaticSource:
+    """A fixed snapshot (tests, screenshots of a chosen state)."""
+
+    def __init__(self, snapshot: Mapping[str, Any]) -> None:
+        base = empty_snapshot()
+        base.update(snapshot)
+        self.snapshot = base
+
+    def read(self) -> dict[str, Any]:
+        return dict(self.snapshot)
+
+    def close(self) -> None:
+        pass
+
+
+class ReplaySource:
+    """Play a recorded trace back in real time (``speed`` x), looping when ``loop``.
+
+    Parameters
+    ----------
+    columns : mapping of the :data:`TRACE_COLUMNS` names to equal-length 1-D arrays (a loaded
+        ``trace.npz``); extra columns are ignored.
+    speed : playback speed factor (1 = real time).
+    clock : seconds, monotonic (``time.perf_counter`` by default; tests pass a fake).
+    """
+
+    def __init__(self, columns: Mapping[str, np.ndarray], speed: float = 1.0, loop: bool = True,
+                 clock: Callable[[], float] = time.perf_counter) -> None:
+        missing = [c for c in TRACE_COLUMNS if c not in columns]
+        if missing:
+            raise ValueError(f"replay: trace lacks column(s) {', '.join(missing)}")
+        n = len(columns["t_s"])
+        if n < 1:
+            raise ValueError("replay: trace has no rows")
+        for c in TRACE_COLUMNS:
+            if len(columns[c]) != n:
+                raise ValueError(f"replay: column {c!r} has {len(columns[c])} rows, t_s has {n}")
+        if not speed > 0:
+            raise ValueError(f"replay: speed must be positive, got {speed}")
+        self.t = np.asarray(columns["t_s"], dtype=np.float64)
+        if n > 1 and np.any(np.diff(self.t) < 0):
+            raise ValueError("replay: trace column t_s is not non-decreasing")
+        self.device = np.stack([columns[f"device_{a}_m"] for a in "xyz"], axis=1).astype(np.float64)
+        self.proxy = np.stack([columns[f"proxy_{a}_m"] for a in "xyz"], axis=1).astype(np.float64)
+        self.force = np.stack([columns[f"force_{a}_n"] for a in "xyz"], axis=1).astype(np.float64)
+        self.contact = np.asarray(columns["contact"], dtype=np.float64)
+        self.lateness = np.asarray(columns["lateness_s"], dtype=np.float64)
+        self.params = {k: float(np.asarray(columns[k]).ravel()[0]) for k in
+                       ("stiffness_n_per_m", "friction", "height_gain") if k in columns}
+        self.speed = float(speed)
+        self.loop = loop
+        self._clock = clock
+        self._t0 = clock()
+        self.duration_s = float(self.t[-1] - self.t[0])
+
+    def position_s(self) -> float:
+        """Trace time now being shown, seconds from the trace's first row."""
+        elapsed = (self._clock() - self._t0) * self.speed
+        if self.loop and self.duration_s > 0:
+            return elapsed % (self.duration_s + 1e-3)
+        return min(elapsed, self.duration_s)
+
+    @property
+    def finished(self) -> bool:
+        """Whether a non-looping replay has reached its end."""
+        return not self.loop and (self._clock() - self._t0) * self.speed >= self.duration_s
+
+    def read(self) -> dict[str, Any]:
+        t = self.t[0] + self.position_s()
+        k = int(np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.t) - 1))
+        lo = int(np.searchsorted(self.t, self.t[k] - 1.0, side="left"))
+        window = self.lateness[lo:k + 1]
+        span = self.t[k] - self.t[lo]
+        snap = empty_snapshot()
+        snap.update(
+            tick=float(k + 1), t_s=float(self.t[k]), device_m=self.device[k], proxy_m=self.proxy[k],
+            force_n=self.force[k], contact=float(self.contact[k]),
+            rate_hz=float((k - lo) / span) if span > 0 else 0.0,
+            on_time_fraction=float(np.mean(window <= ON_TIME_BOUND_S)),
+            lateness_p99_s=float(np.percentile(window, 99)), lateness_max_s=float(window.max()),
+            status=STATUS_STOPPED if self.finished else STATUS_RUNNING,
+            **self.params,
+        )
+        return snap
+
+    def close(self) -> None:
+        pass

@@ -15,6 +15,7 @@ from typing import Sequence
 
 #: command name -> (module under palpation.commands, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
+    "view": ("view", "the skin in 3D with stylus, proxy and force: live (device or mouse stylus) or a replayed trace"),
 }
 
 RUN_MODULE = "run"

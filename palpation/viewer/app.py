@@ -28,7 +28,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from palpation.shared_state import LIVE_STATE, STATUS_FAULTED, STATUS_RUNNING, STATUS_STOPPED, SeqlockRecord
+from palpation.shared_state import STATUS_FAULTED, STATUS_RUNNING, STATUS_STOPPED, SeqlockRecord
 from palpation.viewer import import_pyglet
 from palpation.viewer.gl_scene import SceneRenderer
 from palpation.viewer.sources import StateSource, view_state
@@ -201,12 +201,13 @@ class PalpationViewer:
         self._label.draw()
 
 
-def run_window(viewer: PalpationViewer, width_px: int = 1100, height_px: int = 800,
+def run_window(make_viewer: Callable[[], PalpationViewer], width_px: int = 1100, height_px: int = 800,
                title: str = "palpate view", should_stop: Callable[[], bool] | None = None,
                max_fps: float = 120.0) -> None:
-    """Open an interactive window on ``viewer`` and run until it is closed or ``should_stop()``.
+    """Open an interactive window, build the viewer in its GL context, run until closed.
 
-    Returns normally on window close, Esc or ``should_stop()``; the caller stops the servo loop.
+    ``make_viewer()`` is called once the window (and its OpenGL context) exists.  Returns
+    normally on window close, Esc or ``should_stop()``; the caller stops the servo loop.
     """
     pyglet = import_pyglet()
     key = pyglet.window.key
@@ -219,6 +220,7 @@ def run_window(viewer: PalpationViewer, width_px: int = 1100, height_px: int = 8
 
         raise ViewerUnavailable(f"cannot open a window ({type(exc).__name__}: {exc}); "
                                 "use --screenshot for offscreen rendering") from exc
+    viewer = make_viewer()
 
     @window.event
     def on_draw():

@@ -1,0 +1,126 @@
+"""Benchmark: is the 1 kHz servo loop as punctual while the viewer renders flat out as alone?
+
+One run, two phases on the same machine, back to back:
+
+1. **alone** -- the servo process (:class:`~palpation.realtime.ServoProcess`, a simulated
+   raster stroke over the bundled skin) runs for ``--seconds``; the parent idles.
+2. **with viewer** -- the same, while this process renders the viewer offscreen (pyglet
+   headless, the full scene and HUD at ``--size``) as fast as it can, reading the live state
+   from shared memory every frame.
+
+Each phase reports the servo loop's on-time tick fraction (a tick is on time when it starts
+at most :data:`~palpation.realtime.ON_TIME_BOUND_S` late) and lateness percentiles; the
+ratio *with viewer / alone* of both is the result.  Prints a table and writes JSON::
+
+    python -m palpation.bench_realtime --seconds 10 --out bench-out/realtime.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["run_phase", "main"]
+
+
+def run_phase(hf, hf_path: str, seconds: float, device_uri: str, render: bool, size: tuple[int, int],
+              albedo=None) -> dict:
+    """One phase: the servo process for ``seconds``, with or without rendering here."""
+    from palpation.realtime import ServoProcess, lateness_summary
+
+    servo = ServoProcess(hf, device_uri, heightfield_path=hf_path, duration_s=seconds + 1.7,
+                         keep_lateness_ticks=int((seconds + 3) * 1000))
+    frames = 0
+    render_s = 0.0
+    servo.start()
+    try:
+        t_end = time.perf_counter() + seconds
+        if render:
+            from palpation.viewer.app import PalpationViewer
+            from palpation.viewer.gl_scene import SceneRenderer
+
+            viewer = PalpationViewer(SceneRenderer(hf.z, hf.spacing_m, albedo=albedo), servo, mode=device_uri)
+            from palpation.viewer.offscreen import read_pixels
+
+            t0 = time.perf_counter()
+            while time.perf_counter() < t_end:
+                viewer.draw(*size)
+                read_pixels(*size)  # wait for the frame to be finished, as a swap would
+                frames += 1
+            render_s = time.perf_counter() - t0
+            viewer.renderer.delete()
+        else:
+            while time.perf_counter() < t_end and servo.is_alive():
+                time.sleep(0.05)
+    finally:
+        result = servo.stop()
+    if result.fault:
+        raise RuntimeError(f"servo loop faulted during the benchmark: {result.fault}")
+    summary = lateness_summary(result.lateness_s[: int(seconds * 1000)])
+    summary.update({"frames": frames, "fps": frames / render_s if render_s > 0 else 0.0,
+                    "servo_ticks": result.ticks, "stop_reason": result.stop_reason,
+                    "scheduler": next((m for m in result.messages if m.startswith("scheduler")), "")})
+    return summary
+
+
+def _row(name: str, s: dict) -> str:
+    return (f"{name:<12} {s['ticks']:>7d} {100 * s['on_time_fraction']:>8.2f} {1e3 * s['p50_s']:>8.3f} "
+            f"{1e3 * s['p90_s']:>8.3f} {1e3 * s['p99_s']:>8.3f} {1e3 * s['p999_s']:>8.3f} {1e3 * s['max_s']:>8.2f} "
+            f"{s['fps']:>7.1f}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m palpation.bench_realtime", description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=10.0, help="length of each phase (default 10)")
+    parser.add_argument("--device", default="sim:raster", help="device URI of the servo loop (default sim:raster)")
+    parser.add_argument("--heightfield", default=None, help="heightfield (default: bundled sample)")
+    parser.add_argument("--size", default="1100x800", help="frame size of the viewer (default 1100x800)")
+    parser.add_argument("--out", default="bench-out/realtime.json", help="JSON output (default bench-out/realtime.json)")
+    args = parser.parse_args(argv)
+    if not args.seconds >= 1:
+        parser.error("--seconds must be at least 1")
+    from depth.fileio import atomic_write
+    from depth.heightfield import load_heightfield
+    from palpation.commands.view import _size
+    from palpation.realtime import ON_TIME_BOUND_S
+    from palpation.samples import sample_heightfield_path
+    from palpation.viewer import import_pyglet
+    from palpation.viewer.offscreen import offscreen_window
+
+    size = _size(args.size)
+    hf_path = str(args.heightfield or sample_heightfield_path())
+    hf = load_heightfield(hf_path)
+    import_pyglet(headless=True)
+    window = offscreen_window(*size)
+    phases = {}
+    try:
+        for name, render in (("alone", False), ("with_viewer", True)):
+            print(f"bench_realtime: phase {name} ({args.seconds:g} s) ...", file=sys.stderr, flush=True)
+            phases[name] = run_phase(hf, hf_path, args.seconds, args.device, render, size)
+    finally:
+        window.close()
+    a, v = phases["alone"], phases["with_viewer"]
+    ratios = {"on_time_fraction": v["on_time_fraction"] / a["on_time_fraction"] if a["on_time_fraction"] else float("nan"),
+              "p99_s": v["p99_s"] / a["p99_s"] if a["p99_s"] else float("nan")}
+    header = (f"{'phase':<12} {'ticks':>7} {'on-time%':>8} {'p50 ms':>8} {'p90 ms':>8} {'p99 ms':>8} "
+              f"{'p99.9 ms':>8} {'max ms':>8} {'fps':>7}")
+    print(header)
+    print(_row("alone", a))
+    print(_row("with viewer", v))
+    print(f"ratio with/alone: on-time {ratios['on_time_fraction']:.4f}, p99 lateness {ratios['p99_s']:.2f}"
+          f"  (on time = at most {ON_TIME_BOUND_S * 1e3:g} ms late)")
+    report = {"date": time.strftime("%Y-%m-%d"), "machine": platform.platform(), "python": platform.python_version(),
+              "seconds_per_phase": args.seconds, "device": args.device, "frame_size": list(size),
+              "on_time_bound_s": ON_TIME_BOUND_S, "phases": phases, "ratio_with_viewer_over_alone": ratios}
+    with atomic_write(Path(args.out), "w") as fh:
+        json.dump(report, fh, indent=2)
+    print(f"bench_realtime: wrote {args.out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,187 @@
+"""``palpate view``: the skin in 3D with the stylus, its proxy and the force, live or replayed.
+
+Sources of the state shown:
+
+* ``--device URI``: the servo loop runs in its own process on that device (``sim:raster``
+  gives a scripted simulated stylus);
+* no ``--device``: the **mouse stylus** (pointer for x-y, wheel or Space for pressing);
+* ``--replay trace.npz``: a trace recorded by ``palpate --sim`` or ``palpate view --record``.
+
+``--record DIR`` saves the live session's trace (``trace.npz``, ``trace.csv``, same format as
+``palpate --sim``).  ``--screenshot out.png`` renders offscreen (no display needed): it runs
+the session for ``--screenshot-after-s`` seconds (the mouse stylus pressing at the centre of
+the view), draws, and writes the last frame.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["add_arguments", "run"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``palpate view``."""
+    parser.add_argument("--heightfield", metavar="FILE.npz", help="heightfield to show (default: bundled skin sample)")
+    src = parser.add_mutually_exclusive_group()
+    src.add_argument("--device", metavar="URI", help="haptic device URI, e.g. sim:raster (default: mouse stylus)")
+    src.add_argument("--replay", metavar="TRACE.npz", help="replay a recorded trace instead of a live session")
+    parser.add_argument("--lightfield", metavar="LF.npz", help="drape the centre view of this light field over the skin")
+    parser.add_argument("--screenshot", metavar="OUT.png", help="render offscreen, write one frame, exit")
+    parser.add_argument("--screenshot-after-s", type=float, default=1.5,
+                        help="seconds of session (or replay time) before the screenshot (default 1.5)")
+    parser.add_argument("--record", metavar="DIR", help="save the live session's trace (trace.npz, trace.csv) in DIR")
+    parser.add_argument("--size", default="1100x800", metavar="WxH", help="window / screenshot size in pixels")
+    parser.add_argument("--exaggeration", type=float, default=6.0, help="height exaggeration of the picture (default 6)")
+    parser.add_argument("--stiffness-n-per-mm", type=float, default=None, help="contact stiffness, N/mm (default 0.8)")
+    parser.add_argument("--friction", type=float, default=None, help="kinetic Coulomb friction (default 0.25)")
+    parser.add_argument("--height-gain", type=float, default=1.0, help="haptic height exaggeration (default 1)")
+    parser.add_argument("--scale", type=float, default=None, help="skin -> device magnification (default 4)")
+    parser.add_argument("--speed", type=float, default=1.0, help="replay speed factor (default 1)")
+    parser.add_argument("--duration-s", type=float, default=None, help="close by itself after this long")
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in str(text).lower().split("x"))
+    except ValueError:
+        raise ValueError(f"--size must look like 1100x800, got {text!r}") from None
+    if not (16 <= w <= 8192 and 16 <= h <= 8192):
+        raise ValueError(f"--size must be 16..8192 pixels a side, got {text!r}")
+    return w, h
+
+
+def _check(args: argparse.Namespace) -> None:
+    for name in ("exaggeration", "stiffness_n_per_mm", "height_gain", "scale", "speed", "duration_s"):
+        value = getattr(args, name)
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise ValueError(f"--{name.replace('_', '-')} must be positive, got {value!r}")
+    if args.friction is not None and not (math.isfinite(args.friction) and args.friction >= 0):
+        raise ValueError(f"--friction must be >= 0, got {args.friction!r}")
+    if not (math.isfinite(args.screenshot_after_s) and args.screenshot_after_s >= 0):
+        raise ValueError(f"--screenshot-after-s must be >= 0, got {args.screenshot_after_s!r}")
+    if args.record and args.replay:
+        raise ValueError("--record records a live session; it cannot be combined with --replay")
+
+
+def _albedo(path: str | None):
+    if path is None:
+        return None
+    from depth.lightfield import load_lightfield_npz
+
+    return load_lightfield_npz(path).centre_view
+
+
+def _replay_source(path: str, speed: float, loop: bool):
+    from palpation.trace import COLUMNS, load_trace
+    from palpation.viewer.sources import ReplaySource
+
+    trace = load_trace(path)
+    return ReplaySource({c: trace[c] for c in COLUMNS}, speed=speed, loop=loop)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Open the viewer (or write a screenshot)."""
+    from depth.heightfield import load_heightfield
+    from palpation.samples import sample_heightfield_path
+
+    _check(args)
+    width, height = _size(args.size)
+    hf_path = Path(args.heightfield) if args.heightfield else sample_heightfield_path()
+    hf = load_heightfield(hf_path)
+    albedo = _albedo(args.lightfield)
+    from palpation.viewer import import_pyglet
+
+    import_pyglet(headless=True if args.screenshot else None)
+    from palpation.viewer.app import PalpationViewer
+    from palpation.viewer.gl_scene import DisplaySettings, SceneRenderer
+
+    window = None
+    if args.screenshot:
+        from palpation.viewer.offscreen import offscreen_window
+
+        window = offscreen_window(width, height)
+    servo = None
+    try:
+        if args.replay:
+            source = _replay_source(args.replay, args.speed, loop=not args.screenshot)
+            mode = f"replay {Path(args.replay).name}"
+        else:
+            from palpation.realtime import ServoProcess
+
+            servo = ServoProcess(
+                hf, args.device or "mouse", record_dir=args.record, heightfield_path=str(hf_path),
+                stiffness_n_per_m=None if args.stiffness_n_per_mm is None else args.stiffness_n_per_mm * 1e3,
+                friction=args.friction, height_gain=args.height_gain, scale=args.scale,
+            )
+            servo.start()
+            source = servo
+            mode = "mouse stylus" if args.device is None else args.device
+        if window is not None:
+            renderer = SceneRenderer(hf.z, hf.spacing_m, albedo=albedo,
+                                     settings=DisplaySettings(exaggeration=args.exaggeration))
+            viewer = PalpationViewer(renderer, source, pointer=None if servo is None else servo.pointer,
+                                     send_parameter=None if servo is None else servo.set_parameter, mode=mode)
+            _screenshot(viewer, args, width, height)
+        else:
+            _interactive(hf, albedo, source, servo, mode, args, width, height)
+    finally:
+        if servo is not None:
+            result = servo.stop()
+            _report(result)
+        if window is not None:
+            window.close()
+    return 1 if (servo is not None and servo.result is not None and servo.result.fault) else 0
+
+
+def _screenshot(viewer, args: argparse.Namespace, width: int, height: int) -> None:
+    from palpation.viewer.offscreen import read_pixels, save_png
+
+    if viewer.pointer is not None:  # the mouse stylus presses at the centre of the view
+        viewer.size_px = (width, height)
+        viewer.press_depth_m = 60e-6
+        viewer.on_pointer(width * 0.5, height * 0.5)
+    t_end = time.perf_counter() + args.screenshot_after_s
+    while True:
+        viewer.draw(width, height)
+        if time.perf_counter() >= t_end:
+            break
+        time.sleep(0.01)
+    viewer.draw(width, height)
+    out = save_png(read_pixels(width, height), args.screenshot)
+    print(f"palpate view: wrote {out}")
+
+
+def _interactive(hf, albedo, source, servo, mode: str, args: argparse.Namespace, width: int, height: int) -> None:
+    from palpation.viewer.app import PalpationViewer, run_window
+    from palpation.viewer.gl_scene import DisplaySettings, SceneRenderer
+
+    t_end = None if args.duration_s is None else time.perf_counter() + args.duration_s
+
+    def make_viewer():
+        renderer = SceneRenderer(hf.z, hf.spacing_m, albedo=albedo,
+                                 settings=DisplaySettings(exaggeration=args.exaggeration))
+        return PalpationViewer(renderer, source, pointer=None if servo is None else servo.pointer,
+                               send_parameter=None if servo is None else servo.set_parameter, mode=mode)
+
+    def should_stop() -> bool:
+        if t_end is not None and time.perf_counter() >= t_end:
+            return True
+        return servo is not None and not servo.is_alive()
+
+    run_window(make_viewer, width, height, title=f"palpate view - {mode}", should_stop=should_stop)
+
+
+def _report(result) -> None:
+    if result.trace_path:
+        print(f"palpate view: session trace saved to {result.trace_path}")
+    for message in result.messages:
+        if message.startswith("Traceback"):
+            continue
+        print(f"palpate view: {message}", file=sys.stderr)
+    if result.fault:
+        print(f"palpate view: servo loop stopped on a fault: {result.fault} (force zeroed)", file=sys.stderr)

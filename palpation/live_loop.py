@@ -1,0 +1,190 @@
+"""The servo loop as the servo process runs it: :class:`~palpation.servo.ServoLoop` plus live controls.
+
+:class:`LiveLoop` builds, from a heightfield and a :class:`~palpation.realtime.ServoSpec`,
+exactly what ``palpate --sim`` runs -- :func:`~palpation.scene.place_heightfield`,
+:func:`~palpation.scene.build_surface`, :class:`~palpation.render.RenderParams`, the
+:class:`~palpation.servo.ServoLoop` with its safety envelope and trace recorder, paced by its
+:class:`~palpation.servo.RealTimeClock` -- and adds what a live session needs:
+
+* the device point of every tick (the device is wrapped in a tap that keeps its last
+  reading) and the proxy, both in the heightfield's frame for the viewer;
+* parameter changes between ticks: ``stiffness_n_per_m`` (clamped to the device's maximum),
+  ``friction`` (the kinetic Coulomb coefficient; the static one keeps the default ratio
+  ``mu_static / mu_kinetic = 1.4``), ``height_gain`` (a new placement: the surface is
+  rebuilt and a fresh loop takes over with the same device and recorder, so the safety
+  envelope re-engages and ramps in -- the surface jumped under the stylus, and a force step
+  must not reach the hand).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from depth.heightfield import Heightfield
+from devices.base import DeviceError, DeviceInfo, DeviceState, HapticDevice
+from palpation.render import RenderParams, check_params
+from palpation.scene import DEFAULT_SCALE, Scene, build_surface, place_heightfield
+from palpation.servo import RealTimeClock, ServoLoop
+from palpation.trace import TraceRecorder, save_trace
+
+__all__ = ["LiveLoop", "DeviceTap", "STATIC_TO_KINETIC"]
+
+#: mu_static / mu_kinetic kept when the viewer changes "friction" (RenderParams' defaults 0.35 / 0.25).
+STATIC_TO_KINETIC = RenderParams().mu_static / RenderParams().mu_kinetic
+
+
+class DeviceTap(HapticDevice):
+    """Wraps a device and keeps its last reading (``last_state``); everything else passes through."""
+
+    def __init__(self, device: HapticDevice) -> None:
+        self.inner = device
+        self.last_state: DeviceState | None = None
+
+    @property
+    def info(self) -> DeviceInfo:
+        return self.inner.info
+
+    @property
+    def finished(self) -> bool:
+        """A scripted device (``sim:``) says when its stroke is over."""
+        return bool(getattr(self.inner, "finished", False))
+
+    def open(self) -> None:
+        self.inner.open()
+
+    def close(self) -> None:
+        self.inner.close()
+
+    def read(self) -> DeviceState:
+        state = self.inner.read()
+        self.last_state = state
+        return state
+
+    def write_force(self, force_n: np.ndarray) -> None:
+        self.inner.write_force(force_n)
+
+    def zero(self) -> None:
+        self.inner.zero()
+
+
+class LiveLoop:
+    """One live session's servo loop (see the module docstring).  Build, then :meth:`attach`."""
+
+    def __init__(self, heightfield: Heightfield, spec: Any) -> None:
+        self.heightfield = heightfield
+        self.spec = spec
+        self.scale = DEFAULT_SCALE if spec.scale is None else float(spec.scale)
+        self.height_gain = float(spec.height_gain)
+        self.scene: Scene | None = None
+        self.servo: ServoLoop | None = None
+        self.tap: DeviceTap | None = None
+        self.recorder = TraceRecorder(capacity=1 << 16, metadata={"source": "palpate view"})
+        self.messages: list[str] = []
+        self._render = RenderParams()
+        self._clock: RealTimeClock | None = None
+
+    def to_device(self, p_hf: np.ndarray) -> np.ndarray:
+        """Heightfield frame -> device frame under the current placement."""
+        return self.scene.to_device(p_hf)
+
+    def attach(self, device: HapticDevice) -> None:
+        """Place the skin in ``device``'s workspace and build the loop (device already open)."""
+        self.tap = DeviceTap(device)
+        changes = {}
+        if self.spec.stiffness_n_per_m is not None:
+            changes["stiffness_n_per_m"] = min(float(self.spec.stiffness_n_per_m), device.info.max_stiffness_n_per_m)
+        if self.spec.friction is not None:
+            changes.update(self._friction_fields(float(self.spec.friction)))
+        self._render = self._checked(self._render.with_changes(**changes))
+        self._build()
+
+    def _friction_fields(self, mu_kinetic: float) -> dict[str, float]:
+        return {"mu_kinetic": mu_kinetic, "mu_static": mu_kinetic * STATIC_TO_KINETIC}
+
+    def _checked(self, params: RenderParams) -> RenderParams:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            check_params(params, self.tap.info, 1.0 / self.spec.rate_hz)
+        self.messages.extend(str(w.message) for w in caught)
+        return params
+
+    def _build(self) -> None:
+        info = self.tap.info
+        self.scene = place_heightfield(self.heightfield, info, scale=self.scale, height_gain=self.height_gain)
+        surface = build_surface(self.heightfield, self.scene)
+        self.servo = ServoLoop(self.tap, surface, self._render, scene=self.scene, recorder=self.recorder,
+                               period_s=1.0 / self.spec.rate_hz)
+        if hasattr(self.tap.inner, "set_mapping"):
+            self.tap.inner.set_mapping(self.scene.to_device)
+
+    # -- the loop ------------------------------------------------------------------------------
+    def clock(self) -> RealTimeClock:
+        """The real-time clock of the servo loop (started)."""
+        self._clock = RealTimeClock(1.0 / self.spec.rate_hz)
+        self._clock.start()
+        return self._clock
+
+    def tick(self, t_s: float, lateness_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """Run one tick; returns (device point, proxy, force, contact) for the live state.
+
+        Positions in the heightfield frame (metres), force in newtons.  Raises
+        :class:`DeviceError` when the loop stopped on a device fault (it has zeroed already).
+        """
+        servo = self.servo
+        if not servo.step(t_s, lateness_s):
+            raise DeviceError(servo.fault)
+        tick = servo.last_tick
+        state = self.tap.last_state
+        scene = self.scene
+        device = scene.to_heightfield(state.position_m) if state is not None else np.full(3, np.nan)
+        proxy = tick.proxy
+        proxy_hf = scene.to_heightfield((proxy.x, proxy.y, proxy.z)) if proxy.contact else device
+        return device, proxy_hf, np.asarray(tick.force_n), 1.0 if proxy.contact else 0.0
+
+    @property
+    def finished(self) -> bool:
+        """Whether the device says its stroke is over (scripted ``sim:`` devices)."""
+        return self.tap is not None and self.tap.finished
+
+    # -- live controls -------------------------------------------------------------------------
+    def parameters(self) -> dict[str, float]:
+        """The parameters in force, as the live state's fields."""
+        return {"stiffness_n_per_m": self._render.stiffness_n_per_m, "friction": self._render.mu_kinetic,
+                "height_gain": self.height_gain}
+
+    def set_parameter(self, name: str, value: float) -> None:
+        """Apply a change between ticks (see the module docstring); ``ValueError`` if refused."""
+        value = float(value)
+        if not math.isfinite(value):
+            raise ValueError(f"{name} must be finite, got {value!r}")
+        if name == "stiffness_n_per_m":
+            k = min(max(value, 1.0), self.tap.info.max_stiffness_n_per_m)
+            self._render = self._checked(self._render.with_changes(stiffness_n_per_m=k))
+            self.servo.update_params(self._render)
+        elif name == "friction":
+            self._render = self._checked(self._render.with_changes(**self._friction_fields(max(value, 0.0))))
+            self.servo.update_params(self._render)
+        elif name == "height_gain":
+            if not value > 0:
+                raise ValueError(f"height_gain must be positive, got {value!r}")
+            old = self.height_gain
+            self.height_gain = value
+            try:
+                self._build()
+            except ValueError:
+                self.height_gain = old
+                self._build()
+                raise
+        else:
+            raise ValueError(f"unknown parameter {name!r}")
+
+    def save_trace(self, out_dir: str | Path) -> Path:
+        """Save the session's trace (``trace.npz``, ``trace.csv``) in ``out_dir``; returns the .npz."""
+        trace = self.recorder.trace()
+        npz, _csv = save_trace(trace, out_dir)
+        return Path(npz)

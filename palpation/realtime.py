@@ -1,0 +1,454 @@
+"""The servo loop in its own process, its state in shared memory, parameters through a queue.
+
+Why a process: the 1 kHz loop must not share a GIL with rendering, window events or file
+I/O; a thread would stall for every frame the viewer draws.  :class:`ServoProcess` (the
+parent's handle) starts :func:`_servo_main` with the ``spawn`` start method (a clean
+interpreter: no inherited GL context, locks or threads) and talks to it through:
+
+* the **heightfield** in a :class:`~palpation.shared_state.SharedArray` (copied once, not
+  pickled through a pipe);
+* the **live state** (device point, proxy, force, contact, loop statistics, parameters in
+  force, status) in a seqlocked :data:`~palpation.shared_state.LIVE_STATE` record, written
+  every tick, read by the viewer at display rate without locks;
+* the **pointer** record of the mouse stylus (:mod:`palpation.mouse_stylus`), when the device
+  is ``mouse``;
+* a **parameter queue** (``stiffness_n_per_m``, ``friction``, ``height_gain``): the loop
+  checks it between ticks and applies changes there, never in the middle of a tick;
+* a **stop event** and a **result queue** (final statistics, fault message, trace path).
+
+Shutdown from any side zeroes the force (each path has a test in
+``tests/palpation/test_realtime.py``):
+
+* the viewer closes or the caller calls :meth:`ServoProcess.stop` -> stop event;
+* Ctrl-C: SIGINT reaches the whole foreground process group; the child's handler turns it
+  into a stop request, the parent's ``KeyboardInterrupt`` calls :meth:`stop`;
+* the parent dies (viewer crash): the child notices within ``PARENT_CHECK_TICKS`` ticks;
+* a device error or any exception in the loop: caught in the child, force zeroed, status
+  ``FAULTED`` with the message, which :meth:`ServoProcess.stop` returns (and the viewer shows).
+
+In every case the child's ``finally`` commands zero force and closes the device before it
+reports.  Only a ``SIGKILL`` of the servo process itself bypasses that (no process can act
+after it); the device's own watchdog is the last line there.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+import queue
+import signal
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from depth.heightfield import Heightfield
+from palpation.shared_state import (LIVE_STATE, POINTER_STATE, STATUS_FAULTED, STATUS_RUNNING, STATUS_STARTING,
+                                    STATUS_STOPPED, SeqlockRecord, SharedArray)
+
+__all__ = ["ServoProcess", "ServoSpec", "ServoResult", "LoopStats", "PARAMETERS", "ON_TIME_BOUND_S",
+           "lateness_summary"]
+
+#: Parameters the viewer may change while the loop runs.
+PARAMETERS = ("stiffness_n_per_m", "friction", "height_gain")
+#: A tick is on time when it starts at most this late against its schedule: half a 1 kHz
+#: period, so the force it writes still belongs to its own period.
+ON_TIME_BOUND_S = 0.5e-3
+#: How often (ticks) the loop looks for a dead parent and refreshes the HUD statistics.
+PARENT_CHECK_TICKS = 50
+STATS_TICKS = 100
+
+
+@dataclass(frozen=True)
+class ServoSpec:
+    """Everything the servo process needs (picklable; shared memory is passed by name).
+
+    ``device_uri``: ``"mouse"`` for the mouse stylus, else a :func:`devices.registry.open_device`
+    URI; ``device_factory``: optional ``"module:function"`` called as ``f(device_uri)`` instead
+    (tests use it to inject faults); ``heightfield_path``: the heightfield's file, which a
+    simulated stylus (``sim:`` URI) needs to script its stroke over the skin as ``palpate
+    --sim`` does; ``record_dir``: where the session trace is saved on exit
+    (``None``: not recorded); ``duration_s``: stop by itself after this long (``None``: run
+    until stopped); ``keep_lateness_ticks``: how many per-tick lateness values to return.
+    """
+
+    device_uri: str
+    heightfield: tuple[str, tuple[int, ...], str]
+    spacing_m: tuple[float, float]
+    live_name: str
+    pointer_name: str | None = None
+    stiffness_n_per_m: float | None = None
+    friction: float | None = None
+    height_gain: float = 1.0
+    scale: float | None = None
+    rate_hz: float = 1000.0
+    record_dir: str | None = None
+    duration_s: float | None = None
+    keep_lateness_ticks: int = 0
+    device_factory: str | None = None
+    heightfield_path: str | None = None
+
+
+@dataclass
+class ServoResult:
+    """What the servo process reports when it ends."""
+
+    ticks: int = 0
+    wall_s: float = 0.0
+    fault: str | None = None
+    stop_reason: str = ""
+    trace_path: str | None = None
+    last_force_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    lateness_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    messages: list[str] = field(default_factory=list)
+
+
+def lateness_summary(lateness_s: np.ndarray, bound_s: float = ON_TIME_BOUND_S) -> dict[str, float]:
+    """On-time fraction and lateness percentiles (seconds) of per-tick lateness values."""
+    lat = np.asarray(lateness_s, dtype=np.float64)
+    if lat.size == 0:
+        return {"ticks": 0, "on_time_fraction": float("nan"), "p50_s": float("nan"), "p90_s": float("nan"),
+                "p99_s": float("nan"), "p999_s": float("nan"), "max_s": float("nan")}
+    p50, p90, p99, p999 = np.percentile(lat, [50, 90, 99, 99.9])
+    return {"ticks": int(lat.size), "on_time_fraction": float(np.mean(lat <= bound_s)), "p50_s": float(p50),
+            "p90_s": float(p90), "p99_s": float(p99), "p999_s": float(p999), "max_s": float(lat.max())}
+
+
+class LoopStats:
+    """Rolling loop statistics over the last second for the HUD (ring buffers, no allocation per tick)."""
+
+    def __init__(self, rate_hz: float, keep_ticks: int = 0) -> None:
+        n = max(int(round(rate_hz)), 10)
+        self._lat = np.zeros(n)
+        self._t = np.full(n, -np.inf)
+        self._k = 0
+        self.keep = np.zeros(int(keep_ticks))
+        self.kept = 0
+
+    def add(self, t_s: float, lateness_s: float) -> None:
+        """One tick's actual time and lateness, seconds."""
+        i = self._k % self._lat.size
+        self._lat[i] = lateness_s
+        self._t[i] = t_s
+        self._k += 1
+        if self.kept < self.keep.size:
+            self.keep[self.kept] = lateness_s
+            self.kept += 1
+
+    def summary(self, now_s: float) -> dict[str, float]:
+        """rate_hz, on_time_fraction, lateness_p99_s, lateness_max_s over the last second."""
+        recent = self._t > now_s - 1.0
+        if not recent.any():
+            return {"rate_hz": 0.0, "on_time_fraction": 0.0, "lateness_p99_s": 0.0, "lateness_max_s": 0.0}
+        lat = self._lat[recent]
+        span = min(1.0, now_s - float(self._t[recent].min()))
+        return {"rate_hz": float(recent.sum() / span) if span > 0 else 0.0,
+                "on_time_fraction": float(np.mean(lat <= ON_TIME_BOUND_S)),
+                "lateness_p99_s": float(np.percentile(lat, 99)), "lateness_max_s": float(lat.max())}
+
+
+# ------------------------------------------------------------------------------------------
+# parent side
+# ------------------------------------------------------------------------------------------
+class ServoProcess:
+    """Handle on a servo loop running in its own process (see the module docstring).
+
+    Parameters
+    ----------
+    heightfield : the skin to touch.
+    device_uri : ``"mouse"`` (mouse stylus; the viewer writes :attr:`pointer_name`) or a device URI.
+    record_dir : save the session trace (``trace.npz``, ``trace.csv``) there on exit.
+    Other keywords go to :class:`ServoSpec`.
+
+    Use as a context manager, or call :meth:`start` and :meth:`stop`.
+    """
+
+    def __init__(self, heightfield: Heightfield, device_uri: str = "mouse", *,
+                 record_dir: str | Path | None = None, **spec_options: Any) -> None:
+        self._ctx = mp.get_context("spawn")
+        self._hf = SharedArray.create(np.asarray(heightfield.z, dtype=np.float32))
+        self._live = SeqlockRecord(LIVE_STATE)
+        self._pointer = SeqlockRecord(POINTER_STATE) if device_uri == "mouse" else None
+        self.spec = ServoSpec(
+            device_uri=device_uri, heightfield=self._hf.spec(),
+            spacing_m=tuple(float(s) for s in heightfield.spacing_m), live_name=self._live.name,
+            pointer_name=None if self._pointer is None else self._pointer.name,
+            record_dir=None if record_dir is None else str(record_dir), **spec_options,
+        )
+        self._stop = self._ctx.Event()
+        self._params: Any = self._ctx.Queue()
+        self._results: Any = self._ctx.Queue()
+        self._process: Any = None
+        self.result: ServoResult | None = None
+
+    @property
+    def pointer(self) -> SeqlockRecord | None:
+        """The mouse stylus's pointer record (write side), or ``None`` for a real device."""
+        return self._pointer
+
+    @property
+    def pid(self) -> int | None:
+        """Process id of the servo process once started."""
+        return None if self._process is None else self._process.pid
+
+    def start(self, timeout_s: float = 20.0) -> "ServoProcess":
+        """Start the process and wait until its first tick ran (or it failed to start).
+
+        Raises ``RuntimeError`` (with the child's message) when the loop faulted before
+        running, e.g. the device could not be opened.
+        """
+        self._process = self._ctx.Process(target=_servo_main, name="palpate-servo",
+                                          args=(self.spec, self._stop, self._params, self._results), daemon=True)
+        self._process.start()
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            state = self._live.read()
+            if state["status"] == STATUS_RUNNING and state["tick"] > 0:
+                return self
+            if state["status"] in (STATUS_FAULTED, STATUS_STOPPED) or not self._process.is_alive():
+                result = self.stop()
+                raise RuntimeError(f"servo loop did not start: {result.fault or result.stop_reason}")
+            time.sleep(0.005)
+        self.stop()
+        raise RuntimeError(f"servo loop did not start within {timeout_s:g} s")
+
+    def read_state(self) -> dict[str, Any]:
+        """The newest live state (see :data:`LIVE_STATE`)."""
+        return self._live.read()
+
+    # the viewer's StateSource protocol
+    read = read_state
+
+    def set_parameter(self, name: str, value: float) -> None:
+        """Queue a parameter change; the loop applies it between two ticks."""
+        if name not in PARAMETERS:
+            raise ValueError(f"unknown servo parameter {name!r}; known: {', '.join(PARAMETERS)}")
+        value = float(value)
+        if not math.isfinite(value) or value < 0:
+            raise ValueError(f"servo parameter {name} must be a finite number >= 0, got {value!r}")
+        self._params.put((name, value))
+
+    def is_alive(self) -> bool:
+        """Whether the servo process is still running."""
+        return self._process is not None and self._process.is_alive()
+
+    def stop(self, timeout_s: float = 5.0) -> ServoResult:
+        """Ask the loop to stop (force zeroed by the child), wait for it, free the shared memory.
+
+        Idempotent; returns the child's :class:`ServoResult`.  A child that does not end in
+        ``timeout_s`` is terminated (SIGTERM, also handled as a stop), then killed.
+        """
+        if self.result is not None:
+            return self.result
+        self._stop.set()
+        result = None
+        if self._process is not None:
+            deadline = time.monotonic() + timeout_s
+            while result is None and time.monotonic() < deadline:
+                try:
+                    result = self._results.get(timeout=0.05)
+                except queue.Empty:
+                    if not self._process.is_alive():
+                        try:
+                            result = self._results.get(timeout=0.5)
+                        except queue.Empty:
+                            break
+            self._process.join(timeout=max(deadline - time.monotonic(), 0.5))
+            if self._process.is_alive():
+                self._process.terminate()
+                self._process.join(timeout=2.0)
+            if self._process.is_alive():
+                self._process.kill()
+                self._process.join(timeout=2.0)
+        if result is None:
+            code = None if self._process is None else self._process.exitcode
+            result = ServoResult(fault=f"servo process ended without a report (exit code {code})")
+        self.result = result
+        self._release()
+        return result
+
+    def _release(self) -> None:
+        for rec in (self._live, self._pointer, self._hf):
+            if rec is not None:
+                rec.unlink()
+        for q in (self._params, self._results):
+            q.close()
+            q.join_thread()
+
+    def close(self) -> None:
+        """Same as :meth:`stop` (the viewer's StateSource protocol)."""
+        self.stop()
+
+    def __enter__(self) -> "ServoProcess":
+        return self.start()
+
+    def __exit__(self, *exc: Any) -> None:
+        self.stop()
+
+
+# ------------------------------------------------------------------------------------------
+# child side
+# ------------------------------------------------------------------------------------------
+class _StopRequest:
+    """Set by SIGINT / SIGTERM in the servo process: stop after the current tick."""
+
+    def __init__(self) -> None:
+        self.reason = ""
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        self.reason = signal.Signals(signum).name
+
+
+def _open_device(spec: ServoSpec, to_device: Any):
+    if spec.device_factory:
+        import importlib
+
+        module, func = spec.device_factory.split(":")
+        return getattr(importlib.import_module(module), func)(spec.device_uri)
+    if spec.device_uri == "mouse":
+        from palpation.mouse_stylus import MouseStylus
+
+        return MouseStylus(spec.pointer_name, to_device)
+    if spec.device_uri.split(":", 1)[0] == "sim":
+        return _sim_device(spec)
+    from devices.registry import open_device
+
+    return open_device(spec.device_uri)
+
+
+def _sim_device(spec: ServoSpec):
+    """The simulated stylus exactly as ``palpate --sim --device URI`` scripts it over this skin."""
+    import argparse
+
+    from palpation.commands import run as run_command
+
+    if spec.heightfield_path is None:
+        raise ValueError(f"device {spec.device_uri!r}: a simulated stylus needs the heightfield's file "
+                         "(ServoSpec.heightfield_path) to script its stroke")
+    parser = argparse.ArgumentParser()
+    run_command.add_arguments(parser)
+    argv = ["--device", spec.device_uri, "--heightfield", spec.heightfield_path,
+            "--height-gain", repr(float(spec.height_gain))]
+    if spec.scale is not None:
+        argv += ["--scale", repr(float(spec.scale))]
+    if spec.duration_s is not None:
+        argv += ["--duration-s", repr(float(spec.duration_s))]
+    return run_command.build_session(parser.parse_args(argv))["device"]
+
+
+def _servo_main(spec: ServoSpec, stop_event: Any, params: Any, results: Any) -> None:
+    """Entry point of the servo process."""
+    stop_request = _StopRequest()
+    signal.signal(signal.SIGINT, stop_request)
+    signal.signal(signal.SIGTERM, stop_request)
+    result = ServoResult()
+    live = SeqlockRecord(LIVE_STATE, name=spec.live_name)
+    hf_shared = SharedArray.attach(*spec.heightfield)
+    device = None
+    loop = None
+    t_start = time.perf_counter()
+    try:
+        live.write({"status": STATUS_STARTING})
+        hf = Heightfield(np.array(hf_shared.array), spec.spacing_m, {"source": "shared memory"})
+        from palpation.live_loop import LiveLoop
+
+        loop = LiveLoop(hf, spec)
+        device = _open_device(spec, loop.to_device)
+        device.open()
+        loop.attach(device)
+        _run(loop, spec, live, stop_event, params, stop_request, result)
+    except BaseException as exc:  # every fault ends here: device errors, loop faults, bugs
+        from devices.base import DeviceError
+
+        kind = "device error" if isinstance(exc, DeviceError) else "loop fault"
+        result.fault = f"{kind}: {type(exc).__name__}: {exc}"
+        result.messages.append(traceback.format_exc())
+    finally:
+        if device is not None:
+            for action in (device.zero, device.close):
+                try:
+                    action()
+                except Exception as exc:  # the device may be gone; never mask the shutdown
+                    result.messages.append(f"{action.__name__} failed: {exc}")
+        result.last_force_n = (0.0, 0.0, 0.0)
+        result.wall_s = time.perf_counter() - t_start
+        if loop is not None:
+            result.messages.extend(loop.messages)
+            if spec.record_dir is not None:
+                try:
+                    result.trace_path = str(loop.save_trace(spec.record_dir))
+                except Exception as exc:
+                    result.messages.append(f"saving the trace failed: {exc}")
+        live.write({"force_n": np.zeros(3), "contact": 0.0,
+                    "status": STATUS_FAULTED if result.fault else STATUS_STOPPED})
+        results.put(result)
+        live.close()
+        hf_shared.close()
+
+
+def _run(loop: Any, spec: ServoSpec, live: SeqlockRecord, stop_event: Any, params: Any,
+         stop_request: _StopRequest, result: ServoResult) -> None:
+    """The paced loop: wait for the tick's time, run it, publish, apply parameter changes.
+
+    Pacing, gc and scheduling are the servo loop's own (:class:`~palpation.servo.RealTimeClock`,
+    :func:`~palpation.servo.realtime_context`); this adds the stop checks, the live state
+    and the parameter queue around :meth:`~palpation.servo.ServoLoop.step`.
+    """
+    from palpation.servo import realtime_context
+
+    stats = LoopStats(spec.rate_hz, spec.keep_lateness_ticks)
+    parent = mp.parent_process()
+    live.write({"status": STATUS_RUNNING, **loop.parameters()})
+    k = 0
+    with realtime_context(fifo=True) as rt_info:
+        result.messages.append(f"scheduler: {rt_info['scheduler']}")
+        clock = loop.clock()
+        t_wall0 = time.perf_counter()
+        while True:
+            if stop_request.reason:
+                result.stop_reason = stop_request.reason
+                break
+            if k % PARENT_CHECK_TICKS == 0:
+                if stop_event.is_set():
+                    result.stop_reason = "stop requested"
+                    break
+                if parent is not None and not parent.is_alive():
+                    result.stop_reason = "parent process died"
+                    break
+            t_s, lateness = clock.wait()
+            if spec.duration_s is not None and t_s >= spec.duration_s:
+                result.stop_reason = "duration reached"
+                break
+            device_m, proxy_m, force_n, contact = loop.tick(t_s, lateness)
+            k += 1
+            now = time.perf_counter() - t_wall0
+            stats.add(now, lateness)
+            record = {"tick": float(k), "t_s": t_s, "device_m": device_m, "proxy_m": proxy_m,
+                      "force_n": force_n, "contact": contact}
+            if k % STATS_TICKS == 0:
+                record.update(stats.summary(now))
+            live.write(record)
+            if not params.empty():
+                _apply_parameters(loop, params, live, result)
+            if loop.finished:
+                result.stop_reason = "stroke finished"
+                break
+    result.ticks = k
+    result.lateness_s = stats.keep[:stats.kept].copy()
+
+
+def _apply_parameters(loop: Any, params: Any, live: SeqlockRecord, result: ServoResult) -> None:
+    """Drain the queue and apply each change (between ticks); refused values are reported."""
+    while True:
+        try:
+            name, value = params.get_nowait()
+        except queue.Empty:
+            break
+        try:
+            loop.set_parameter(name, value)
+        except ValueError as exc:
+            result.messages.append(f"parameter {name}={value:g} refused: {exc}")
+    live.write(loop.parameters())

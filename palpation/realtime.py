@@ -33,15 +33,17 @@ after it); the device's own watchdog is the last line there.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import multiprocessing as mp
 import queue
 import signal
+import sys
 import time
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -49,7 +51,7 @@ from depth.heightfield import Heightfield
 from palpation.shared_state import (LIVE_STATE, POINTER_STATE, STATUS_FAULTED, STATUS_RUNNING, STATUS_STARTING,
                                     STATUS_STOPPED, SeqlockRecord, SharedArray)
 
-__all__ = ["ServoProcess", "ServoSpec", "ServoResult", "LoopStats", "PARAMETERS", "ON_TIME_BOUND_S",
+__all__ = ["ServoProcess", "ServoStartError", "ServoSpec", "ServoResult", "LoopStats", "PARAMETERS", "ON_TIME_BOUND_S",
            "lateness_summary"]
 
 #: Parameters the viewer may change while the loop runs.
@@ -60,6 +62,10 @@ ON_TIME_BOUND_S = 0.5e-3
 #: How often (ticks) the loop looks for a dead parent and refreshes the HUD statistics.
 PARENT_CHECK_TICKS = 50
 STATS_TICKS = 100
+
+
+class ServoStartError(OSError):
+    """The servo process could not start its loop (device, placement, ...); the message says why."""
 
 
 @dataclass(frozen=True)
@@ -150,6 +156,29 @@ class LoopStats:
                 "lateness_p99_s": float(np.percentile(lat, 99)), "lateness_max_s": float(lat.max())}
 
 
+@contextlib.contextmanager
+def _main_module_hidden() -> Iterator[None]:
+    """Keep ``spawn`` from re-running the parent's ``__main__`` in the child.
+
+    By default a spawned child imports the parent's main script or module (``palpate``'s
+    entry point, a user's script without an ``if __name__ == "__main__"`` guard) before it
+    runs its target -- which would start a second viewer.  The servo process needs nothing
+    from ``__main__`` (its target is :func:`_servo_main`, pickled by reference), so the main
+    module's ``__spec__`` and ``__file__`` are hidden while the child is started.
+    """
+    main = sys.modules.get("__main__")
+    saved = {name: main.__dict__[name] for name in ("__spec__", "__file__") if main is not None and name in main.__dict__}
+    try:
+        if main is not None:
+            main.__dict__.pop("__file__", None)
+            main.__dict__["__spec__"] = None
+        yield
+    finally:
+        if main is not None:
+            main.__dict__.pop("__spec__", None)
+            main.__dict__.update(saved)
+
+
 # ------------------------------------------------------------------------------------------
 # parent side
 # ------------------------------------------------------------------------------------------
@@ -197,12 +226,13 @@ class ServoProcess:
     def start(self, timeout_s: float = 20.0) -> "ServoProcess":
         """Start the process and wait until its first tick ran (or it failed to start).
 
-        Raises ``RuntimeError`` (with the child's message) when the loop faulted before
-        running, e.g. the device could not be opened.
+        Raises :class:`ServoStartError` (with the child's message) when the loop faulted
+        before running, e.g. the device could not be opened.
         """
         self._process = self._ctx.Process(target=_servo_main, name="palpate-servo",
                                           args=(self.spec, self._stop, self._params, self._results), daemon=True)
-        self._process.start()
+        with _main_module_hidden():
+            self._process.start()
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             state = self._live.read()
@@ -210,10 +240,10 @@ class ServoProcess:
                 return self
             if state["status"] in (STATUS_FAULTED, STATUS_STOPPED) or not self._process.is_alive():
                 result = self.stop()
-                raise RuntimeError(f"servo loop did not start: {result.fault or result.stop_reason}")
+                raise ServoStartError(f"servo loop did not start: {result.fault or result.stop_reason}")
             time.sleep(0.005)
         self.stop()
-        raise RuntimeError(f"servo loop did not start within {timeout_s:g} s")
+        raise ServoStartError(f"servo loop did not start within {timeout_s:g} s")
 
     def read_state(self) -> dict[str, Any]:
         """The newest live state (see :data:`LIVE_STATE`)."""

@@ -1,0 +1,165 @@
+"""The servo loop in its own process: shared state, parameters, and a zero force on every way out."""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from depth.heightfield import Heightfield
+from depth.skin_model import generate_skin
+from palpation.realtime import ServoProcess, ServoStartError, lateness_summary
+from palpation.shared_state import LIVE_STATE, STATUS_FAULTED, STATUS_STOPPED, SeqlockRecord
+from tests.palpation.realtime_probe import PROBE, seqlock_writer, orphan_servo
+
+FACTORY = "tests.palpation.realtime_probe:open_probe"
+
+
+@pytest.fixture(scope="module")
+def hf() -> Heightfield:
+    skin = generate_skin((48, 48), 60e-6, seed=1)
+    return Heightfield(skin.height_m, skin.spacing_m)
+
+
+@pytest.fixture
+def probe():
+    rec = SeqlockRecord(PROBE)
+    yield rec
+    rec.close()
+    rec.unlink()
+
+
+def _servo(hf, probe, mode="ok", tick=0, **options) -> ServoProcess:
+    return ServoProcess(hf, f"probe:{probe.name}:{mode}:{tick}", device_factory=FACTORY, **options)
+
+
+def _wait(predicate, timeout_s=5.0):
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return False
+
+
+def test_seqlock_reader_never_sees_a_torn_record():
+    rec = SeqlockRecord(LIVE_STATE)
+    try:
+        writer = mp.get_context("spawn").Process(target=seqlock_writer, args=(rec.name, 0.6))
+        writer.start()
+        assert _wait(lambda: rec.sequence > 0)
+        seen = set()
+        while writer.is_alive():
+            flat = rec.read_flat()
+            assert np.all(flat == flat[0]), "torn read: fields from different writes"
+            seen.add(flat[0])
+        writer.join()
+        assert len(seen) > 20  # the reader really raced the writer
+    finally:
+        rec.close()
+        rec.unlink()
+
+
+def test_seqlock_record_fields_round_trip_and_bad_name():
+    rec = SeqlockRecord(LIVE_STATE)
+    try:
+        rec.write({"device_m": [1.0, 2.0, 3.0], "contact": 1.0})
+        other = SeqlockRecord(LIVE_STATE, name=rec.name)
+        got = other.read()
+        assert np.array_equal(got["device_m"], [1.0, 2.0, 3.0]) and got["contact"] == 1.0 and got["tick"] == 0.0
+        assert rec.sequence == 2
+        other.close()
+    finally:
+        rec.close()
+        rec.unlink()
+    with pytest.raises(ValueError, match="no shared memory block"):
+        SeqlockRecord(LIVE_STATE, name="palpate-no-such-block")
+
+
+def test_live_state_runs_at_1khz_and_stop_zeroes_force(hf, probe):
+    servo = _servo(hf, probe, keep_lateness_ticks=5000).start()
+    try:
+        # Pressing into the skin: once the safety envelope has ramped in, the force is up.
+        assert _wait(lambda: probe.read()["nonzero_writes"] > 50)
+        state = servo.read_state()
+        assert state["contact"] == 1.0 and state["force_n"][2] > 0
+        assert state["device_m"][2] < state["proxy_m"][2]  # device below the proxy on the skin
+        t0, k0 = time.perf_counter(), servo.read_state()["tick"]
+        time.sleep(0.5)
+        rate = (servo.read_state()["tick"] - k0) / (time.perf_counter() - t0)
+        assert 800 < rate < 1100
+    finally:
+        result = servo.stop()
+    assert result.fault is None and result.stop_reason == "stop requested"
+    assert np.array_equal(probe.read()["force_n"], np.zeros(3))
+    assert probe.read()["closed"] == 1.0
+    assert servo.read_state is not None and result.ticks > 500
+    summary = lateness_summary(result.lateness_s)
+    assert summary["ticks"] == result.ticks and 0 <= summary["on_time_fraction"] <= 1
+
+
+def test_parameters_apply_between_ticks_and_are_echoed(hf, probe):
+    with _servo(hf, probe) as servo:
+        servo.set_parameter("stiffness_n_per_m", 400.0)
+        servo.set_parameter("friction", 0.4)
+        assert _wait(lambda: servo.read_state()["stiffness_n_per_m"] == 400.0)
+        assert servo.read_state()["friction"] == pytest.approx(0.4)
+        servo.set_parameter("stiffness_n_per_m", 1e9)  # clamped to the device's maximum
+        assert _wait(lambda: servo.read_state()["stiffness_n_per_m"] == 2000.0)
+        servo.set_parameter("height_gain", 2.0)
+        assert _wait(lambda: servo.read_state()["height_gain"] == 2.0)
+        with pytest.raises(ValueError, match="unknown servo parameter"):
+            servo.set_parameter("gravity", 1.0)
+        with pytest.raises(ValueError, match="finite number"):
+            servo.set_parameter("friction", float("nan"))
+        assert servo.is_alive()
+
+
+@pytest.mark.parametrize("mode,kind", [("device_error", "device error"), ("loop_fault", "loop fault")])
+def test_fault_in_the_loop_zeroes_force_and_reports(hf, probe, mode, kind):
+    servo = _servo(hf, probe, mode=mode, tick=1500).start()
+    assert _wait(lambda: not servo.is_alive(), 10.0)
+    result = servo.stop()
+    assert result.fault.startswith(kind)
+    assert probe.read()["nonzero_writes"] > 0  # it was pushing before the fault
+    assert np.array_equal(probe.read()["force_n"], np.zeros(3))
+    assert probe.read()["closed"] == 1.0
+
+
+def test_ctrl_c_in_the_servo_process_zeroes_force(hf, probe):
+    servo = _servo(hf, probe).start()
+    assert _wait(lambda: probe.read()["nonzero_writes"] > 10)
+    os.kill(servo.pid, signal.SIGINT)
+    assert _wait(lambda: not servo.is_alive())
+    result = servo.stop()
+    assert result.fault is None and result.stop_reason == "SIGINT"
+    assert np.array_equal(probe.read()["force_n"], np.zeros(3))
+
+
+def test_dead_parent_stops_the_loop_with_zero_force(hf, probe):
+    parent = mp.get_context("spawn").Process(target=orphan_servo, args=(probe.name, hf.z, hf.spacing_m))
+    parent.start()
+    parent.join(20)
+    assert parent.exitcode == 0
+    assert _wait(lambda: probe.read()["closed"] == 1.0, 5.0)
+    assert np.array_equal(probe.read()["force_n"], np.zeros(3))
+
+
+def test_device_that_cannot_open_is_a_clear_error(hf):
+    with pytest.raises(ServoStartError, match="servo loop did not start: device error: DeviceDisconnected"):
+        ServoProcess(hf, "probe:palpate-no-such-block:ok:0", device_factory=FACTORY).start()
+
+
+def test_status_is_stopped_after_stop(hf, probe):
+    servo = _servo(hf, probe).start()
+    live = SeqlockRecord(LIVE_STATE, name=servo.spec.live_name)
+    servo._stop.set()
+    assert _wait(lambda: live.read()["status"] == STATUS_STOPPED)
+    assert np.array_equal(live.read()["force_n"], np.zeros(3))
+    live.close()
+    servo.stop()
+    assert STATUS_FAULTED != STATUS_STOPPED

@@ -11,9 +11,10 @@ exactly what ``palpate --sim`` runs -- :func:`~palpation.scene.place_heightfield
 * parameter changes between ticks: ``stiffness_n_per_m`` (clamped to the device's maximum),
   ``friction`` (the kinetic Coulomb coefficient; the static one keeps the default ratio
   ``mu_static / mu_kinetic = 1.4``), ``height_gain`` (a new placement: the surface is
-  rebuilt and a fresh loop takes over with the same device and recorder, so the safety
-  envelope re-engages and ramps in -- the surface jumped under the stylus, and a force step
-  must not reach the hand).
+  rebuilt from the band-limited heights cached at the start -- a 3-4 ms pause for a 384 x 384
+  grid, against 30+ ms for a full rebuild -- and a fresh loop takes over with the same device
+  and recorder, so the safety envelope re-engages and ramps in: the surface jumped under the
+  stylus, and a force step must not reach the hand).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from devices.base import DeviceError, DeviceInfo, DeviceState, HapticDevice
 from palpation.render import RenderParams, check_params
 from palpation.scene import DEFAULT_SCALE, Scene, build_surface, place_heightfield
 from palpation.servo import RealTimeClock, ServoLoop
+from palpation.surface import SurfaceParams, bandlimited_heights
 from palpation.trace import TraceRecorder, save_trace
 
 __all__ = ["LiveLoop", "DeviceTap", "STATIC_TO_KINETIC"]
@@ -87,6 +89,7 @@ class LiveLoop:
         self.messages: list[str] = []
         self._render = RenderParams()
         self._clock: RealTimeClock | None = None
+        self._bandlimited: np.ndarray | None = None
 
     def to_device(self, p_hf: np.ndarray) -> np.ndarray:
         """Heightfield frame -> device frame under the current placement."""
@@ -102,6 +105,16 @@ class LiveLoop:
             changes.update(self._friction_fields(float(self.spec.friction)))
         self._render = self._checked(self._render.with_changes(**changes))
         self._build()
+        self.recorder.metadata.update({
+            "device": device.info.name, "uri": self.spec.device_uri, "period_s": 1.0 / self.spec.rate_hz,
+            "heightfield": self.spec.heightfield_path or "", "realtime": True,
+            "initial_parameters": self.parameters(), "parameter_changes": [],
+        })
+        self._note_parameters()
+
+    def _note_parameters(self) -> None:
+        """Keep the trace's metadata on the parameters in force (as ``palpate --sim`` writes them)."""
+        self.recorder.metadata.update({"scene": self.scene.as_dict(), "render_params": vars(self._render)})
 
     def _friction_fields(self, mu_kinetic: float) -> dict[str, float]:
         return {"mu_kinetic": mu_kinetic, "mu_static": mu_kinetic * STATIC_TO_KINETIC}
@@ -116,7 +129,9 @@ class LiveLoop:
     def _build(self) -> None:
         info = self.tap.info
         self.scene = place_heightfield(self.heightfield, info, scale=self.scale, height_gain=self.height_gain)
-        surface = build_surface(self.heightfield, self.scene)
+        if self._bandlimited is None:  # the slow part (denoise + band-limit), once per session
+            self._bandlimited = bandlimited_heights(self.heightfield.z, self.heightfield.spacing_m, SurfaceParams())
+        surface = build_surface(self.heightfield, self.scene, SurfaceParams(), bandlimited=self._bandlimited)
         self.servo = ServoLoop(self.tap, surface, self._render, scene=self.scene, recorder=self.recorder,
                                period_s=1.0 / self.spec.rate_hz)
         if hasattr(self.tap.inner, "set_mapping"):
@@ -162,6 +177,7 @@ class LiveLoop:
         value = float(value)
         if not math.isfinite(value):
             raise ValueError(f"{name} must be finite, got {value!r}")
+        t_s = self.servo.last_tick.t_s  # the tick after which the change takes effect
         if name == "stiffness_n_per_m":
             k = min(max(value, 1.0), self.tap.info.max_stiffness_n_per_m)
             self._render = self._checked(self._render.with_changes(stiffness_n_per_m=k))
@@ -182,6 +198,9 @@ class LiveLoop:
                 raise
         else:
             raise ValueError(f"unknown parameter {name!r}")
+        self.recorder.metadata["parameter_changes"].append(
+            {"t_s": t_s, "name": name, "value": self.parameters()[name]})
+        self._note_parameters()
 
     def save_trace(self, out_dir: str | Path) -> Path:
         """Save the session's trace (``trace.npz``, ``trace.csv``) in ``out_dir``; returns the .npz."""

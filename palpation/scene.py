@@ -102,14 +102,18 @@ def place_heightfield(hf: Heightfield, info: DeviceInfo, scale: float = DEFAULT_
     return Scene(scale=scale, height_gain=height_gain, origin_m=origin)
 
 
-def build_surface(hf: Heightfield, scene: Scene, params: SurfaceParams | None = None) -> Surface:
+def build_surface(hf: Heightfield, scene: Scene, params: SurfaceParams | None = None,
+                  bandlimited: np.ndarray | None = None) -> Surface:
     """The touchable :class:`~palpation.surface.Surface` of ``hf`` in the device frame.
 
     The denoising and band-limit of ``params`` are applied in skin units, then heights and
     spacing are mapped to the device frame by ``scene``.  Build it once per heightfield.
+    ``bandlimited``: the result of :func:`~palpation.surface.bandlimited_heights` for ``hf``
+    and ``params`` when the caller already has it (a new placement of the same skin, e.g. a
+    live height-gain change, then costs only the spline prefilter, milliseconds).
     """
     params = params or SurfaceParams()
-    heights = bandlimited_heights(hf.z, hf.spacing_m, params)
+    heights = bandlimited_heights(hf.z, hf.spacing_m, params) if bandlimited is None else bandlimited
     return Surface(
         heights * scene.z_scale + scene.origin_m[2],
         spacing=(hf.spacing_m[0] * scene.scale, hf.spacing_m[1] * scene.scale),

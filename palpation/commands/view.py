@@ -81,7 +81,16 @@ def _replay_source(path: str, speed: float, loop: bool):
     from palpation.viewer.sources import ReplaySource
 
     trace = load_trace(path)
-    return ReplaySource({c: trace[c] for c in COLUMNS}, speed=speed, loop=loop)
+    meta = trace.metadata
+    render = meta.get("render_params", {}) if isinstance(meta.get("render_params"), dict) else {}
+    scene = meta.get("scene", {}) if isinstance(meta.get("scene"), dict) else {}
+    parameters = {"stiffness_n_per_m": render.get("stiffness_n_per_m", 0.0), "friction": render.get("mu_kinetic", 0.0),
+                  "height_gain": scene.get("height_gain", 0.0)}
+    changes = [(c["t_s"], c["name"], c["value"]) for c in meta.get("parameter_changes", [])]
+    if changes:  # the metadata holds the final values; the session started from the first ones
+        parameters.update(meta.get("initial_parameters", {}))
+    return ReplaySource({c: trace[c] for c in COLUMNS}, speed=speed, loop=loop, parameters=parameters,
+                        parameter_changes=changes)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -9,7 +9,7 @@ session.
 from __future__ import annotations
 
 import time
-from typing import Any, Callable, Mapping, Protocol
+from typing import Any, Callable, Mapping, Protocol, Sequence
 
 import numpy as np
 
@@ -77,10 +77,15 @@ class ReplaySource:
         ``trace.npz``); extra columns are ignored.
     speed : playback speed factor (1 = real time).
     clock : seconds, monotonic (``time.perf_counter`` by default; tests pass a fake).
+    parameters : the parameters in force at the start (``stiffness_n_per_m``, ``friction``,
+        ``height_gain``), shown in the HUD.
+    parameter_changes : ``(t_s, name, value)`` changes made during the session, applied as
+        the replay passes their time.
     """
 
     def __init__(self, columns: Mapping[str, np.ndarray], speed: float = 1.0, loop: bool = True,
-                 clock: Callable[[], float] = time.perf_counter) -> None:
+                 clock: Callable[[], float] = time.perf_counter, parameters: Mapping[str, float] | None = None,
+                 parameter_changes: Sequence[tuple[float, str, float]] = ()) -> None:
         missing = [c for c in TRACE_COLUMNS if c not in columns]
         if missing:
             raise ValueError(f"replay: trace lacks column(s) {', '.join(missing)}")
@@ -100,8 +105,8 @@ class ReplaySource:
         self.force = np.stack([columns[f"force_{a}_n"] for a in "xyz"], axis=1).astype(np.float64)
         self.contact = np.asarray(columns["contact"], dtype=np.float64)
         self.lateness = np.asarray(columns["lateness_s"], dtype=np.float64)
-        self.params = {k: float(np.asarray(columns[k]).ravel()[0]) for k in
-                       ("stiffness_n_per_m", "friction", "height_gain") if k in columns}
+        self.parameters = {k: float(v) for k, v in (parameters or {}).items()}
+        self.parameter_changes = sorted((float(t), str(n), float(v)) for t, n, v in parameter_changes)
         self.speed = float(speed)
         self.loop = loop
         self._clock = clock
@@ -134,8 +139,12 @@ class ReplaySource:
             on_time_fraction=float(np.mean(window <= ON_TIME_BOUND_S)),
             lateness_p99_s=float(np.percentile(window, 99)), lateness_max_s=float(window.max()),
             status=STATUS_STOPPED if self.finished else STATUS_RUNNING,
-            **self.params,
         )
+        snap.update(self.parameters)
+        for t_change, name, value in self.parameter_changes:
+            if t_change > self.t[k]:
+                break
+            snap[name] = value
         return snap
 
     def close(self) -> None:

@@ -286,6 +286,9 @@ def run_window(make_viewer: Callable[[], PalpationViewer], width_px: int = 1100,
         pyglet.clock.unschedule(tick)
         if not window.has_exit:
             window.close()
+        # pyglet's event loop turns the window event queue off for good (a class attribute);
+        # a window made later in this process (a screenshot) then fails in its constructor.
+        pyglet.window.Window._enable_event_queue = True
 
 
 def _to_framebuffer(window, x: float, y: float) -> tuple[float, float]:

@@ -1,0 +1,95 @@
+"""``palpate view``: screenshot, record, replay, errors; pyglet stays out of the CLI's import."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from depth.heightfield import Heightfield, save_heightfield
+from depth.skin_model import generate_skin
+from palpation.cli import main
+from palpation.viewer import ViewerUnavailable
+
+
+@pytest.fixture(scope="module")
+def hf_file(tmp_path_factory):
+    skin = generate_skin((96, 96), 60e-6, seed=4)
+    path = tmp_path_factory.mktemp("hf") / "skin.npz"
+    save_heightfield(Heightfield(skin.height_m, skin.spacing_m, {"source": "test"}), path)
+    return path
+
+
+@pytest.fixture(scope="module", autouse=True)
+def needs_gl():
+    from palpation.viewer.offscreen import offscreen_window
+
+    try:
+        offscreen_window(32, 32).close()
+    except ViewerUnavailable as exc:
+        pytest.skip(f"no offscreen OpenGL here: {exc}")
+
+
+def _png(path):
+    import cv2
+
+    img = cv2.imread(str(path))
+    assert img is not None, f"{path} is not a PNG"
+    return img
+
+
+def test_cli_import_does_not_load_pyglet():
+    code = ("import sys, palpation.cli as c; c.build_parser(['view']); "
+            "print(any(m.startswith('pyglet') for m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_screenshot_with_the_mouse_stylus_shows_skin_and_contact(hf_file, tmp_path, capsys):
+    out = tmp_path / "shot.png"
+    assert main(["view", "--heightfield", str(hf_file), "--screenshot", str(out), "--size", "320x240",
+                 "--screenshot-after-s", "0.8"]) == 0
+    img = _png(out)
+    assert img.shape == (240, 320, 3)
+    assert img[120, 160].tolist() != img[2, 318].tolist()  # skin in the middle, background in the corner
+    assert "wrote" in capsys.readouterr().out
+
+
+def test_record_a_session_then_replay_it(hf_file, tmp_path):
+    rec = tmp_path / "session"
+    # No display: the window is an offscreen one; --duration-s closes it like the user would.
+    assert main(["view", "--heightfield", str(hf_file), "--record", str(rec), "--duration-s", "1.0",
+                 "--size", "200x150", "--stiffness-n-per-mm", "0.5"]) == 0
+    from palpation.trace import load_trace
+
+    trace = load_trace(rec / "trace.npz")
+    assert len(trace) > 300 and (rec / "trace.csv").is_file()
+    assert trace.metadata["render_params"]["stiffness_n_per_m"] == 500.0
+    assert np.all(np.diff(trace["t_s"]) > 0)
+    shot = tmp_path / "replay.png"
+    assert main(["view", "--heightfield", str(hf_file), "--replay", str(rec / "trace.npz"), "--screenshot",
+                 str(shot), "--size", "200x150", "--screenshot-after-s", "0.1"]) == 0
+    assert _png(shot).shape == (150, 200, 3)
+
+
+def test_screenshot_of_a_simulated_stroke(hf_file, tmp_path):
+    out = tmp_path / "sim.png"
+    assert main(["view", "--heightfield", str(hf_file), "--device", "sim:press", "--screenshot", str(out),
+                 "--size", "200x150", "--screenshot-after-s", "0.5"]) == 0
+    assert out.is_file()
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--size", "big"], "--size must look like"),
+    (["--exaggeration", "-1"], "--exaggeration must be positive"),
+    (["--replay", "/nonexistent/trace.npz", "--screenshot", "x.png"], "cannot read force trace"),
+    (["--replay", "t.npz", "--record", "d"], "cannot be combined"),
+    (["--device", "nosuch:thing", "--screenshot", "x.png"], "servo loop did not start"),
+])
+def test_bad_input_is_one_line_error(argv, message, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["view", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("palpate: error:") and message in err[-1]

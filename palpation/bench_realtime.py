@@ -24,26 +24,36 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["run_phase", "main"]
+__all__ = ["run_phase", "main", "DEFAULT_DEVICE"]
+
+#: A raster of 20 lines: about 25 s of stroke, longer than a phase.
+DEFAULT_DEVICE = "sim:raster?lines=20"
 
 
 def run_phase(hf, hf_path: str, seconds: float, device_uri: str, render: bool, size: tuple[int, int],
-              albedo=None) -> dict:
+              fifo: bool = True) -> dict:
     """One phase: the servo process for ``seconds``, with or without rendering here."""
-    from palpation.realtime import ServoProcess, lateness_summary
+    from palpation.realtime import ServoProcess, lateness_summary, yield_cpu_to_servo
 
-    servo = ServoProcess(hf, device_uri, heightfield_path=hf_path, duration_s=seconds + 1.7,
+    servo = ServoProcess(hf, device_uri, heightfield_path=hf_path, duration_s=seconds + 1.7, fifo=fifo,
                          keep_lateness_ticks=int((seconds + 3) * 1000))
     frames = 0
     render_s = 0.0
     servo.start()
+    t_start = time.perf_counter()
+    window = None
+    priority = ""
     try:
-        t_end = time.perf_counter() + seconds
-        if render:
+        t_end = t_start + seconds
+        if render:  # as palpate view does: servo first, then yield the CPU, then the GL context
+            priority = yield_cpu_to_servo()
+            from palpation.viewer.offscreen import offscreen_window
+
+            window = offscreen_window(*size)
             from palpation.viewer.app import PalpationViewer
             from palpation.viewer.gl_scene import SceneRenderer
 
-            viewer = PalpationViewer(SceneRenderer(hf.z, hf.spacing_m, albedo=albedo), servo, mode=device_uri)
+            viewer = PalpationViewer(SceneRenderer(hf.z, hf.spacing_m), servo, mode=device_uri)
             from palpation.viewer.offscreen import read_pixels
 
             t0 = time.perf_counter()
@@ -58,17 +68,24 @@ def run_phase(hf, hf_path: str, seconds: float, device_uri: str, render: bool, s
                 time.sleep(0.05)
     finally:
         result = servo.stop()
+        phase_s = time.perf_counter() - t_start
+        if window is not None:
+            window.close()
     if result.fault:
         raise RuntimeError(f"servo loop faulted during the benchmark: {result.fault}")
-    summary = lateness_summary(result.lateness_s[: int(seconds * 1000)])
-    summary.update({"frames": frames, "fps": frames / render_s if render_s > 0 else 0.0,
-                    "servo_ticks": result.ticks, "stop_reason": result.stop_reason,
+    if result.stop_reason != "stop requested":
+        raise RuntimeError(f"the servo loop ended before the phase did ({result.stop_reason}); "
+                           "use a device whose stroke lasts longer (e.g. sim:raster?lines=30)")
+    summary = lateness_summary(result.lateness_s)
+    # Ticks lost to stalls: after a stall the clock restarts its schedule instead of bursting.
+    summary.update({"ticks_per_s": result.ticks / phase_s, "frames": frames, "fps": frames / render_s if render_s > 0 else 0.0,
+                    "servo_ticks": result.ticks, "stop_reason": result.stop_reason, "viewer_priority": priority,
                     "scheduler": next((m for m in result.messages if m.startswith("scheduler")), "")})
     return summary
 
 
 def _row(name: str, s: dict) -> str:
-    return (f"{name:<12} {s['ticks']:>7d} {100 * s['on_time_fraction']:>8.2f} {1e3 * s['p50_s']:>8.3f} "
+    return (f"{name:<12} {s['ticks']:>7d} {s['ticks_per_s']:>7.0f} {100 * s['on_time_fraction']:>8.2f} {1e3 * s['p50_s']:>8.3f} "
             f"{1e3 * s['p90_s']:>8.3f} {1e3 * s['p99_s']:>8.3f} {1e3 * s['p999_s']:>8.3f} {1e3 * s['max_s']:>8.2f} "
             f"{s['fps']:>7.1f}")
 
@@ -76,7 +93,8 @@ def _row(name: str, s: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m palpation.bench_realtime", description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=10.0, help="length of each phase (default 10)")
-    parser.add_argument("--device", default="sim:raster", help="device URI of the servo loop (default sim:raster)")
+    parser.add_argument("--device", default=DEFAULT_DEVICE, help=f"device URI of the servo loop (default {DEFAULT_DEVICE})")
+    parser.add_argument("--no-fifo", action="store_true", help="do not ask for SCHED_FIFO (as an unprivileged user gets)")
     parser.add_argument("--heightfield", default=None, help="heightfield (default: bundled sample)")
     parser.add_argument("--size", default="1100x800", help="frame size of the viewer (default 1100x800)")
     parser.add_argument("--out", default="bench-out/realtime.json", help="JSON output (default bench-out/realtime.json)")
@@ -89,24 +107,19 @@ def main(argv: list[str] | None = None) -> int:
     from palpation.realtime import ON_TIME_BOUND_S
     from palpation.samples import sample_heightfield_path
     from palpation.viewer import import_pyglet
-    from palpation.viewer.offscreen import offscreen_window
-
     size = _size(args.size)
     hf_path = str(args.heightfield or sample_heightfield_path())
     hf = load_heightfield(hf_path)
     import_pyglet(headless=True)
-    window = offscreen_window(*size)
     phases = {}
-    try:
-        for name, render in (("alone", False), ("with_viewer", True)):
-            print(f"bench_realtime: phase {name} ({args.seconds:g} s) ...", file=sys.stderr, flush=True)
-            phases[name] = run_phase(hf, hf_path, args.seconds, args.device, render, size)
-    finally:
-        window.close()
+    # "alone" first: the viewer phase lowers this process's priority, which cannot be undone.
+    for name, render in (("alone", False), ("with_viewer", True)):
+        print(f"bench_realtime: phase {name} ({args.seconds:g} s) ...", file=sys.stderr, flush=True)
+        phases[name] = run_phase(hf, hf_path, args.seconds, args.device, render, size, fifo=not args.no_fifo)
     a, v = phases["alone"], phases["with_viewer"]
     ratios = {"on_time_fraction": v["on_time_fraction"] / a["on_time_fraction"] if a["on_time_fraction"] else float("nan"),
               "p99_s": v["p99_s"] / a["p99_s"] if a["p99_s"] else float("nan")}
-    header = (f"{'phase':<12} {'ticks':>7} {'on-time%':>8} {'p50 ms':>8} {'p90 ms':>8} {'p99 ms':>8} "
+    header = (f"{'phase':<12} {'ticks':>7} {'ticks/s':>7} {'on-time%':>8} {'p50 ms':>8} {'p90 ms':>8} {'p99 ms':>8} "
               f"{'p99.9 ms':>8} {'max ms':>8} {'fps':>7}")
     print(header)
     print(_row("alone", a))
@@ -115,6 +128,7 @@ def main(argv: list[str] | None = None) -> int:
           f"  (on time = at most {ON_TIME_BOUND_S * 1e3:g} ms late)")
     report = {"date": time.strftime("%Y-%m-%d"), "machine": platform.platform(), "python": platform.python_version(),
               "seconds_per_phase": args.seconds, "device": args.device, "frame_size": list(size),
+              "fifo_requested": not args.no_fifo,
               "on_time_bound_s": ON_TIME_BOUND_S, "phases": phases, "ratio_with_viewer_over_alone": ratios}
     with atomic_write(Path(args.out), "w") as fh:
         json.dump(report, fh, indent=2)

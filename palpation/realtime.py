@@ -36,6 +36,7 @@ from __future__ import annotations
 import contextlib
 import math
 import multiprocessing as mp
+import os
 import queue
 import signal
 import sys
@@ -51,7 +52,7 @@ from depth.heightfield import Heightfield
 from palpation.shared_state import (LIVE_STATE, POINTER_STATE, STATUS_FAULTED, STATUS_RUNNING, STATUS_STARTING,
                                     STATUS_STOPPED, SeqlockRecord, SharedArray)
 
-__all__ = ["ServoProcess", "ServoStartError", "ServoSpec", "ServoResult", "LoopStats", "PARAMETERS", "ON_TIME_BOUND_S",
+__all__ = ["ServoProcess", "ServoStartError", "yield_cpu_to_servo", "VIEWER_NICE", "ServoSpec", "ServoResult", "LoopStats", "PARAMETERS", "ON_TIME_BOUND_S",
            "lateness_summary"]
 
 #: Parameters the viewer may change while the loop runs.
@@ -76,7 +77,8 @@ class ServoSpec:
     URI; ``device_factory``: optional ``"module:function"`` called as ``f(device_uri)`` instead
     (tests use it to inject faults); ``heightfield_path``: the heightfield's file, which a
     simulated stylus (``sim:`` URI) needs to script its stroke over the skin as ``palpate
-    --sim`` does; ``record_dir``: where the session trace is saved on exit
+    --sim`` does; ``fifo``: ask for ``SCHED_FIFO`` (granted only with the privilege);
+    ``record_dir``: where the session trace is saved on exit
     (``None``: not recorded); ``duration_s``: stop by itself after this long (``None``: run
     until stopped); ``keep_lateness_ticks``: how many per-tick lateness values to return.
     """
@@ -96,6 +98,7 @@ class ServoSpec:
     keep_lateness_ticks: int = 0
     device_factory: str | None = None
     heightfield_path: str | None = None
+    fifo: bool = True
 
 
 @dataclass
@@ -154,6 +157,27 @@ class LoopStats:
         return {"rate_hz": float(recent.sum() / span) if span > 0 else 0.0,
                 "on_time_fraction": float(np.mean(lat <= ON_TIME_BOUND_S)),
                 "lateness_p99_s": float(np.percentile(lat, 99)), "lateness_max_s": float(lat.max())}
+
+
+#: Nice increment the viewer takes once the servo process runs (see :func:`yield_cpu_to_servo`).
+VIEWER_NICE = 10
+
+
+def yield_cpu_to_servo(increment: int = VIEWER_NICE) -> str:
+    """Lower this thread's CPU priority so that the servo process wins when both want a core.
+
+    Call it in the viewer after :meth:`ServoProcess.start` (the servo process must not inherit
+    it) and before the OpenGL context is made (a software rasteriser's worker threads inherit
+    it from the thread that creates them; on Linux the nice value is per thread).  Without the
+    privilege for ``SCHED_FIFO`` this is what keeps the loop punctual while a frame renders;
+    with it, it costs nothing.  Returns what was done.
+    """
+    if not hasattr(os, "nice"):
+        return "priority unchanged (no os.nice here)"
+    try:
+        return f"viewer nice {os.nice(int(increment))}"
+    except OSError as exc:
+        return f"priority unchanged ({exc})"
 
 
 @contextlib.contextmanager
@@ -433,7 +457,7 @@ def _run(loop: Any, spec: ServoSpec, live: SeqlockRecord, stop_event: Any, param
     parent = mp.parent_process()
     live.write({"status": STATUS_RUNNING, **loop.parameters()})
     k = 0
-    with realtime_context(fifo=True) as rt_info:
+    with realtime_context(fifo=spec.fifo) as rt_info:
         result.messages.append(f"scheduler: {rt_info['scheduler']}")
         clock = loop.clock()
         t_wall0 = time.perf_counter()

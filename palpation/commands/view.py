@@ -109,18 +109,14 @@ def run(args: argparse.Namespace) -> int:
     from palpation.viewer.app import PalpationViewer
     from palpation.viewer.gl_scene import DisplaySettings, SceneRenderer
 
-    window = None
-    if args.screenshot:
-        from palpation.viewer.offscreen import offscreen_window
-
-        window = offscreen_window(width, height)
     servo = None
+    window = None
     try:
         if args.replay:
             source = _replay_source(args.replay, args.speed, loop=not args.screenshot)
             mode = f"replay {Path(args.replay).name}"
         else:
-            from palpation.realtime import ServoProcess
+            from palpation.realtime import ServoProcess, yield_cpu_to_servo
 
             servo = ServoProcess(
                 hf, args.device or "mouse", record_dir=args.record, heightfield_path=str(hf_path),
@@ -128,20 +124,26 @@ def run(args: argparse.Namespace) -> int:
                 friction=args.friction, height_gain=args.height_gain, scale=args.scale,
             )
             servo.start()
+            yield_cpu_to_servo()  # before the GL context: its rasteriser threads inherit it
             source = servo
             mode = "mouse stylus" if args.device is None else args.device
-        if window is not None:
+
+        def make_viewer() -> PalpationViewer:
             renderer = SceneRenderer(hf.z, hf.spacing_m, albedo=albedo,
                                      settings=DisplaySettings(exaggeration=args.exaggeration))
-            viewer = PalpationViewer(renderer, source, pointer=None if servo is None else servo.pointer,
-                                     send_parameter=None if servo is None else servo.set_parameter, mode=mode)
-            _screenshot(viewer, args, width, height)
+            return PalpationViewer(renderer, source, pointer=None if servo is None else servo.pointer,
+                                   send_parameter=None if servo is None else servo.set_parameter, mode=mode)
+
+        if args.screenshot:
+            from palpation.viewer.offscreen import offscreen_window
+
+            window = offscreen_window(width, height)
+            _screenshot(make_viewer(), args, width, height)
         else:
-            _interactive(hf, albedo, source, servo, mode, args, width, height)
+            _interactive(make_viewer, servo, mode, args, width, height)
     finally:
         if servo is not None:
-            result = servo.stop()
-            _report(result)
+            _report(servo.stop())
         if window is not None:
             window.close()
     return 1 if (servo is not None and servo.result is not None and servo.result.fault) else 0
@@ -165,17 +167,10 @@ def _screenshot(viewer, args: argparse.Namespace, width: int, height: int) -> No
     print(f"palpate view: wrote {out}")
 
 
-def _interactive(hf, albedo, source, servo, mode: str, args: argparse.Namespace, width: int, height: int) -> None:
-    from palpation.viewer.app import PalpationViewer, run_window
-    from palpation.viewer.gl_scene import DisplaySettings, SceneRenderer
+def _interactive(make_viewer, servo, mode: str, args: argparse.Namespace, width: int, height: int) -> None:
+    from palpation.viewer.app import run_window
 
     t_end = None if args.duration_s is None else time.perf_counter() + args.duration_s
-
-    def make_viewer():
-        renderer = SceneRenderer(hf.z, hf.spacing_m, albedo=albedo,
-                                 settings=DisplaySettings(exaggeration=args.exaggeration))
-        return PalpationViewer(renderer, source, pointer=None if servo is None else servo.pointer,
-                               send_parameter=None if servo is None else servo.set_parameter, mode=mode)
 
     def should_stop() -> bool:
         if t_end is not None and time.perf_counter() >= t_end:

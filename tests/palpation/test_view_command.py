@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +13,8 @@ from depth.heightfield import Heightfield, save_heightfield
 from depth.skin_model import generate_skin
 from palpation.cli import main
 from palpation.viewer import ViewerUnavailable
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -32,6 +35,23 @@ def needs_gl():
         pytest.skip(f"no offscreen OpenGL here: {exc}")
 
 
+@pytest.fixture(autouse=True)
+def yields(monkeypatch):
+    """Record the viewer's priority drop instead of doing it (it cannot be undone in pytest's process,
+    and later servo processes spawned from it would inherit it)."""
+    import palpation.realtime
+
+    calls = []
+    monkeypatch.setattr(palpation.realtime, "yield_cpu_to_servo", lambda: calls.append(1) or "recorded")
+    return calls
+
+
+def test_yield_cpu_to_servo_raises_the_nice_value():
+    code = "import os; from palpation.realtime import yield_cpu_to_servo as y; n = os.nice(0); print(y(), os.nice(0) - n)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO_ROOT)
+    assert out.stdout.split()[-1] == "10"
+
+
 def _png(path):
     import cv2
 
@@ -43,11 +63,11 @@ def _png(path):
 def test_cli_import_does_not_load_pyglet():
     code = ("import sys, palpation.cli as c; c.build_parser(['view']); "
             "print(any(m.startswith('pyglet') for m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO_ROOT)
     assert out.stdout.strip() == "False"
 
 
-def test_screenshot_with_the_mouse_stylus_shows_skin_and_contact(hf_file, tmp_path, capsys):
+def test_screenshot_with_the_mouse_stylus_shows_skin_and_contact(hf_file, tmp_path, capsys, yields):
     out = tmp_path / "shot.png"
     assert main(["view", "--heightfield", str(hf_file), "--screenshot", str(out), "--size", "320x240",
                  "--screenshot-after-s", "0.8"]) == 0
@@ -55,6 +75,7 @@ def test_screenshot_with_the_mouse_stylus_shows_skin_and_contact(hf_file, tmp_pa
     assert img.shape == (240, 320, 3)
     assert img[120, 160].tolist() != img[2, 318].tolist()  # skin in the middle, background in the corner
     assert "wrote" in capsys.readouterr().out
+    assert yields == [1]  # the viewer gave the CPU to the servo process before rendering
 
 
 def test_record_a_session_then_replay_it(hf_file, tmp_path):

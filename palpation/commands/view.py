@@ -68,12 +68,22 @@ def _check(args: argparse.Namespace) -> None:
         raise ValueError("--record records a live session; it cannot be combined with --replay")
 
 
-def _albedo(path: str | None):
+def _albedo(path: str | None, hf_shape: tuple[int, int]):
+    """The light field's centre view (H, W, 3) in [0, 1], draped over the whole patch.
+
+    The depth pipeline's heightfield shares the centre view's pixel grid (row 0 = y = 0); a
+    view of another aspect ratio is stretched, with a warning.
+    """
     if path is None:
         return None
     from depth.lightfield import load_lightfield_npz
 
-    return load_lightfield_npz(path).centre_view
+    view = load_lightfield_npz(path).centre_view
+    h, w = view.shape[:2]
+    if abs((w / h) / (hf_shape[1] / hf_shape[0]) - 1.0) > 0.02:
+        print(f"palpate view: warning: light field view {w}x{h} and heightfield {hf_shape[1]}x{hf_shape[0]} "
+              "differ in aspect ratio; the texture is stretched over the patch", file=sys.stderr)
+    return view
 
 
 def _replay_source(path: str, speed: float, loop: bool):
@@ -102,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
     width, height = _size(args.size)
     hf_path = Path(args.heightfield) if args.heightfield else sample_heightfield_path()
     hf = load_heightfield(hf_path)
-    albedo = _albedo(args.lightfield)
+    albedo = _albedo(args.lightfield, hf.z.shape)
     from palpation.viewer import import_pyglet
 
     import_pyglet(headless=True if args.screenshot else None)

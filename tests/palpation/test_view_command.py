@@ -78,6 +78,19 @@ def test_screenshot_with_the_mouse_stylus_shows_skin_and_contact(hf_file, tmp_pa
     assert yields == [1]  # the viewer gave the CPU to the servo process before rendering
 
 
+def test_lightfield_centre_view_textures_the_skin(hf_file, tmp_path):
+    from depth.lightfield import LightField, save_lightfield_npz
+
+    views = np.zeros((3, 3, 96, 96, 3), np.float32)
+    views[1, 1, ..., 1] = 0.9  # only the centre view is green
+    lf_path = save_lightfield_npz(LightField(views), tmp_path / "lf.npz")
+    out = tmp_path / "textured.png"
+    assert main(["view", "--heightfield", str(hf_file), "--lightfield", str(lf_path), "--screenshot", str(out),
+                 "--size", "160x120", "--screenshot-after-s", "0"]) == 0
+    b, g, r = _png(out)[50:70, 70:90].reshape(-1, 3).astype(int).mean(axis=0)  # OpenCV reads BGR
+    assert g > r + 40 and g > b + 40
+
+
 def test_record_a_session_then_replay_it(hf_file, tmp_path):
     rec = tmp_path / "session"
     # No display: the window is an offscreen one; --duration-s closes it like the user would.

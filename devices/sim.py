@@ -45,7 +45,7 @@ import numpy as np
 
 from devices.base import DeviceDisconnected, DeviceInfo, DeviceState, HapticDevice, load_profile
 
-__all__ = ["Stroke", "SimulatedStylus", "HandParams", "open_sim", "STROKES"]
+__all__ = ["Stroke", "SimulatedStylus", "HandParams", "open_sim", "STROKES", "STROKE_OVERHEAD_S"]
 
 STROKES = ("raster", "line", "press")
 
@@ -161,6 +161,10 @@ class Stroke:
         return _Schedule(knots, work_start, work_end)
 
 
+#: Duration of a default stroke outside its work phase (hover, approach, lift-off, hover), s.
+STROKE_OVERHEAD_S = 2 * Stroke.hover_s + Stroke.approach_s + Stroke.lift_s
+
+
 class _Schedule:
     """Piecewise-linear target with a moving segment pointer (cheap per tick)."""
 
@@ -196,8 +200,8 @@ class HandParams:
 
     mass_kg: float = 0.1
     friction_n: float = 0.04
-    hand_stiffness_n_per_m: float = 300.0
-    hand_damping_n_s_per_m: float = 6.0
+    hand_stiffness_n_per_m: float = 800.0
+    hand_damping_n_s_per_m: float = 12.0
     force_n: float = 1.0
     lift_force_n: float = 2.0
     tremor_m: float = 15e-6

@@ -83,6 +83,8 @@ class LiveLoop:
         self.scale = DEFAULT_SCALE if spec.scale is None else float(spec.scale)
         self.height_gain = float(spec.height_gain)
         self.scene: Scene | None = None
+        self.surface = None
+        self.info: DeviceInfo | None = None
         self.servo: ServoLoop | None = None
         self.tap: DeviceTap | None = None
         self.recorder = TraceRecorder(capacity=1 << 16, metadata={"source": "palpate view"})
@@ -95,16 +97,27 @@ class LiveLoop:
         """Heightfield frame -> device frame under the current placement."""
         return self.scene.to_device(p_hf)
 
+    def place(self, info: DeviceInfo) -> None:
+        """Place the skin in the workspace of ``info`` and build its surface (before a device
+        that needs them exists: the simulated stylus scripts its stroke over that surface)."""
+        self.info = info
+        self.scene = place_heightfield(self.heightfield, info, scale=self.scale, height_gain=self.height_gain)
+        if self._bandlimited is None:  # the slow part (denoise + band-limit), once per session
+            self._bandlimited = bandlimited_heights(self.heightfield.z, self.heightfield.spacing_m, SurfaceParams())
+        self.surface = build_surface(self.heightfield, self.scene, SurfaceParams(), bandlimited=self._bandlimited)
+
     def attach(self, device: HapticDevice) -> None:
-        """Place the skin in ``device``'s workspace and build the loop (device already open)."""
+        """Build the loop on ``device`` (already open), placing the skin in its workspace."""
         self.tap = DeviceTap(device)
+        if self.scene is None or self.info != device.info:
+            self.place(device.info)
         changes = {}
         if self.spec.stiffness_n_per_m is not None:
             changes["stiffness_n_per_m"] = min(float(self.spec.stiffness_n_per_m), device.info.max_stiffness_n_per_m)
         if self.spec.friction is not None:
             changes.update(self._friction_fields(float(self.spec.friction)))
         self._render = self._checked(self._render.with_changes(**changes))
-        self._build()
+        self._make_servo()
         self.recorder.metadata.update({
             "device": device.info.name, "uri": self.spec.device_uri, "period_s": 1.0 / self.spec.rate_hz,
             "heightfield": self.spec.heightfield_path or "", "realtime": True,
@@ -126,13 +139,8 @@ class LiveLoop:
         self.messages.extend(str(w.message) for w in caught)
         return params
 
-    def _build(self) -> None:
-        info = self.tap.info
-        self.scene = place_heightfield(self.heightfield, info, scale=self.scale, height_gain=self.height_gain)
-        if self._bandlimited is None:  # the slow part (denoise + band-limit), once per session
-            self._bandlimited = bandlimited_heights(self.heightfield.z, self.heightfield.spacing_m, SurfaceParams())
-        surface = build_surface(self.heightfield, self.scene, SurfaceParams(), bandlimited=self._bandlimited)
-        self.servo = ServoLoop(self.tap, surface, self._render, scene=self.scene, recorder=self.recorder,
+    def _make_servo(self) -> None:
+        self.servo = ServoLoop(self.tap, self.surface, self._render, scene=self.scene, recorder=self.recorder,
                                period_s=1.0 / self.spec.rate_hz)
         if hasattr(self.tap.inner, "set_mapping"):
             self.tap.inner.set_mapping(self.scene.to_device)
@@ -191,11 +199,12 @@ class LiveLoop:
             old = self.height_gain
             self.height_gain = value
             try:
-                self._build()
+                self.place(self.info)
             except ValueError:
                 self.height_gain = old
-                self._build()
+                self.place(self.info)
                 raise
+            self._make_servo()
         else:
             raise ValueError(f"unknown parameter {name!r}")
         self.recorder.metadata["parameter_changes"].append(

@@ -75,9 +75,8 @@ class ServoSpec:
 
     ``device_uri``: ``"mouse"`` for the mouse stylus, else a :func:`devices.registry.open_device`
     URI; ``device_factory``: optional ``"module:function"`` called as ``f(device_uri)`` instead
-    (tests use it to inject faults); ``heightfield_path``: the heightfield's file, which a
-    simulated stylus (``sim:`` URI) needs to script its stroke over the skin as ``palpate
-    --sim`` does; ``fifo``: ask for ``SCHED_FIFO`` (granted only with the privilege);
+    (tests use it to inject faults); ``heightfield_path``: the heightfield's file, recorded in
+    the trace's metadata; ``fifo``: ask for ``SCHED_FIFO`` (granted only with the privilege);
     ``record_dir``: where the session trace is saved on exit
     (``None``: not recorded); ``duration_s``: stop by itself after this long (``None``: run
     until stopped); ``keep_lateness_ticks``: how many per-tick lateness values to return.
@@ -356,7 +355,8 @@ class _StopRequest:
         self.reason = signal.Signals(signum).name
 
 
-def _open_device(spec: ServoSpec, to_device: Any):
+def _open_device(spec: ServoSpec, loop: Any):
+    """The device ``spec`` names; the skin is placed in its workspace on ``loop``."""
     if spec.device_factory:
         import importlib
 
@@ -365,32 +365,29 @@ def _open_device(spec: ServoSpec, to_device: Any):
     if spec.device_uri == "mouse":
         from palpation.mouse_stylus import MouseStylus
 
-        return MouseStylus(spec.pointer_name, to_device)
-    if spec.device_uri.split(":", 1)[0] == "sim":
-        return _sim_device(spec)
+        return MouseStylus(spec.pointer_name, loop.to_device)
+    scheme, _, rest = spec.device_uri.partition(":")
+    if scheme == "sim":
+        return _sim_device(rest, loop, spec.duration_s)
     from devices.registry import open_device
 
     return open_device(spec.device_uri)
 
 
-def _sim_device(spec: ServoSpec):
-    """The simulated stylus exactly as ``palpate --sim --device URI`` scripts it over this skin."""
-    import argparse
+def _sim_device(rest: str, loop: Any, duration_s: float | None):
+    """The simulated stylus scripted over this skin exactly as ``palpate --sim`` scripts it.
 
-    from palpation.commands import run as run_command
+    ``rest`` is the URI after ``sim:`` (``raster``, ``press?force_n=0.5``, ...); a stroke
+    lasts ``duration_s`` when given.
+    """
+    from devices.base import load_profile
+    from devices.sim import _parse_query
+    from palpation.simulate import stroke_device
 
-    if spec.heightfield_path is None:
-        raise ValueError(f"device {spec.device_uri!r}: a simulated stylus needs the heightfield's file "
-                         "(ServoSpec.heightfield_path) to script its stroke")
-    parser = argparse.ArgumentParser()
-    run_command.add_arguments(parser)
-    argv = ["--device", spec.device_uri, "--heightfield", spec.heightfield_path,
-            "--height-gain", repr(float(spec.height_gain))]
-    if spec.scale is not None:
-        argv += ["--scale", repr(float(spec.scale))]
-    if spec.duration_s is not None:
-        argv += ["--duration-s", repr(float(spec.duration_s))]
-    return run_command.build_session(parser.parse_args(argv))["device"]
+    stroke, options = _parse_query(rest or "raster")
+    loop.place(load_profile(str(options.pop("profile", "sim"))))
+    return stroke_device(loop.surface, loop.scene, loop.heightfield, stroke or "raster",
+                         duration_s=duration_s, **options)
 
 
 def _servo_main(spec: ServoSpec, stop_event: Any, params: Any, results: Any) -> None:
@@ -410,7 +407,7 @@ def _servo_main(spec: ServoSpec, stop_event: Any, params: Any, results: Any) -> 
         from palpation.live_loop import LiveLoop
 
         loop = LiveLoop(hf, spec)
-        device = _open_device(spec, loop.to_device)
+        device = _open_device(spec, loop)
         device.open()
         loop.attach(device)
         _run(loop, spec, live, stop_event, params, stop_request, result)

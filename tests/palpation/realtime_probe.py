@@ -74,15 +74,15 @@ def open_probe(uri: str) -> ProbeDevice:
     return ProbeDevice(name, mode, int(tick))
 
 
-def seqlock_writer(name: str, seconds: float) -> None:
-    """Write records whose fields all equal the write count, as fast as possible."""
+def seqlock_writer(name: str, stop, seconds: float) -> None:
+    """Write records whose fields all equal the write count, as fast as possible, until ``stop``."""
     from palpation.shared_state import LIVE_STATE
 
     rec = SeqlockRecord(LIVE_STATE, name=name)
     flat = np.zeros(LIVE_STATE.size)
     t_end = time.perf_counter() + seconds
     k = 0
-    while time.perf_counter() < t_end:
+    while time.perf_counter() < t_end and not (k % 1000 == 0 and stop.is_set()):
         k += 1
         flat[:] = k
         rec.write(flat)

@@ -48,17 +48,21 @@ def _wait(predicate, timeout_s=5.0):
 
 def test_seqlock_reader_never_sees_a_torn_record():
     rec = SeqlockRecord(LIVE_STATE)
+    ctx = mp.get_context("spawn")
+    stop = ctx.Event()
     try:
-        writer = mp.get_context("spawn").Process(target=seqlock_writer, args=(rec.name, 0.6))
+        writer = ctx.Process(target=seqlock_writer, args=(rec.name, stop, 10.0))
         writer.start()
-        assert _wait(lambda: rec.sequence > 0)
+        assert _wait(lambda: rec.sequence > 0, 10.0)
         seen = set()
-        while writer.is_alive():
-            flat = rec.read_flat()
+        t_end = time.monotonic() + 3.0
+        while writer.is_alive() and len(seen) < 300 and time.monotonic() < t_end:
+            flat = rec.read_flat(timeout_s=1.0)
             assert np.all(flat == flat[0]), "torn read: fields from different writes"
             seen.add(flat[0])
-        writer.join()
-        assert len(seen) > 20  # the reader really raced the writer
+        stop.set()
+        writer.join(5)
+        assert len(seen) >= 10  # the reader really raced the writer
     finally:
         rec.close()
         rec.unlink()

@@ -415,7 +415,8 @@ def _servo_main(spec: ServoSpec, stop_event: Any, params: Any, results: Any) -> 
         from devices.base import DeviceError
 
         kind = "device error" if isinstance(exc, DeviceError) else "loop fault"
-        result.fault = f"{kind}: {type(exc).__name__}: {exc}"
+        name = "" if type(exc) is DeviceError else f"{type(exc).__name__}: "  # the loop's own report
+        result.fault = f"{kind}: {name}{exc}"
         result.messages.append(traceback.format_exc())
     finally:
         if device is not None:

@@ -4,8 +4,10 @@ The servo process opens it through ``ServoSpec.device_factory = "tests.palpation
 with the URI ``probe:<record name>:<mode>:<tick>``.  It mirrors each commanded force, and
 whether it was opened and closed, into a shared :data:`PROBE` record the test created.
 Modes: ``ok``; ``device_error`` / ``loop_fault`` -- ``read`` raises ``DeviceTimeout`` /
-``RuntimeError`` from tick ``<tick>`` on.  The stylus holds still 0.3 mm (device frame) below
-the workspace centre, where :func:`palpation.scene.place_heightfield` puts the skin's top.
+``RuntimeError`` from tick ``<tick>`` on.  The stylus descends at 1 mm/s (device frame) from
+0.3 mm above the workspace centre, where :func:`palpation.scene.place_heightfield` puts the
+skin's top, to 0.5 mm below it, and stays there: the contact starts gently (so the safety
+envelope engages) and then presses.
 """
 
 from __future__ import annotations
@@ -19,7 +21,9 @@ from devices.base import DeviceDisconnected, DeviceInfo, DeviceState, DeviceTime
 from palpation.shared_state import RecordLayout, SeqlockRecord
 
 PROBE = RecordLayout("probe", (("force_n", 3), ("writes", 1), ("open", 1), ("closed", 1), ("nonzero_writes", 1)))
-PRESS_M = 0.3e-3
+START_M = 0.3e-3
+PRESS_M = 0.5e-3
+DESCENT_M_S = 1e-3
 
 
 class ProbeDevice(HapticDevice):
@@ -43,6 +47,7 @@ class ProbeDevice(HapticDevice):
         except ValueError as exc:
             raise DeviceDisconnected(f"probe: {exc}") from exc
         self.rec.write({"open": 1.0})
+        self.t_open = time.perf_counter()
         self._is_open = True
 
     def close(self) -> None:
@@ -59,7 +64,8 @@ class ProbeDevice(HapticDevice):
                 raise DeviceTimeout("probe: injected timeout")
             if self.mode == "loop_fault":
                 raise RuntimeError("probe: injected bug")
-        pos = self._info.workspace_centre_m - np.array([0.0, 0.0, PRESS_M])
+        z = max(START_M - DESCENT_M_S * (time.perf_counter() - self.t_open), -PRESS_M)
+        pos = self._info.workspace_centre_m + np.array([0.0, 0.0, z])
         return DeviceState(t_s=time.perf_counter(), position_m=pos, velocity_m_s=np.zeros(3))
 
     def write_force(self, force_n) -> None:

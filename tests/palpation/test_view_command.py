@@ -127,3 +127,36 @@ def test_bad_input_is_one_line_error(argv, message, capsys, tmp_path, monkeypatc
     assert main(["view", *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("palpate: error:") and message in err[-1]
+
+
+@pytest.fixture
+def probe_servo(monkeypatch):
+    """``palpate view --device probe:...`` opens the test's probe device in the servo process."""
+    import functools
+
+    import palpation.realtime
+    from palpation.shared_state import SeqlockRecord
+    from tests.palpation.realtime_probe import PROBE
+
+    monkeypatch.setattr(palpation.realtime, "ServoProcess",
+                        functools.partial(palpation.realtime.ServoProcess,
+                                          device_factory="tests.palpation.realtime_probe:open_probe"))
+    rec = SeqlockRecord(PROBE)
+    yield rec
+    rec.close()
+    rec.unlink()
+
+
+def test_closing_the_window_stops_the_loop_with_zero_force(hf_file, probe_servo):
+    assert main(["view", "--heightfield", str(hf_file), "--device", f"probe:{probe_servo.name}:ok:0",
+                 "--duration-s", "2.0", "--size", "120x90"]) == 0
+    probe = probe_servo.read()
+    assert probe["nonzero_writes"] > 0 and probe["closed"] == 1.0
+    assert np.array_equal(probe["force_n"], np.zeros(3))
+
+
+def test_device_fault_closes_the_viewer_and_is_reported(hf_file, probe_servo, capsys):
+    assert main(["view", "--heightfield", str(hf_file), "--device", f"probe:{probe_servo.name}:device_error:1200",
+                 "--duration-s", "20", "--size", "120x90"]) == 1
+    assert "stopped on a fault: device error: read failed: DeviceTimeout" in capsys.readouterr().err
+    assert np.array_equal(probe_servo.read()["force_n"], np.zeros(3))

@@ -107,7 +107,33 @@ POINTER_STATE = RecordLayout("pointer", (
 ))
 
 
-class SeqlockRecord:
+class _SharedBlock:
+    """Ownership of one shared memory block: ``close`` (every side) and ``unlink`` (creator)."""
+
+    _shm: shared_memory.SharedMemory
+    _owner: bool
+
+    def _drop_views(self) -> None:
+        """Release the numpy views on the block (subclasses)."""
+
+    def close(self) -> None:
+        """Detach from the block (the numpy views are dropped first)."""
+        self._drop_views()
+        try:
+            self._shm.close()
+        except BufferError:  # a caller still holds a view; the OS frees it at exit
+            pass
+
+    def unlink(self) -> None:
+        """Free the block (creator only); safe to call twice."""
+        if self._owner:
+            try:
+                self._shm.unlink()
+            except FileNotFoundError:
+                pass
+
+
+class SeqlockRecord(_SharedBlock):
     """One record of ``layout`` in shared memory behind a seqlock (single writer).
 
     Create with ``SeqlockRecord(layout)`` (allocates a new block) or attach with
@@ -186,25 +212,12 @@ class SeqlockRecord:
         """A consistent copy of the newest record as a dict (see :meth:`RecordLayout.unpack`)."""
         return self.layout.unpack(self.read_flat(timeout_s))
 
-    def close(self) -> None:
-        """Detach from the block (the numpy views are dropped first)."""
+    def _drop_views(self) -> None:
         self._seq = None  # type: ignore[assignment]
         self._data = None  # type: ignore[assignment]
-        try:
-            self._shm.close()
-        except BufferError:  # a caller still holds a view; the OS frees it at exit
-            pass
-
-    def unlink(self) -> None:
-        """Free the block (creator only); safe to call twice."""
-        if self._owner:
-            try:
-                self._shm.unlink()
-            except FileNotFoundError:
-                pass
 
 
-class SharedArray:
+class SharedArray(_SharedBlock):
     """A read-mostly numpy array in shared memory (the heightfield handed to the servo process).
 
     ``SharedArray.create(array)`` copies ``array`` into a new block; ``SharedArray.attach(name,
@@ -245,18 +258,5 @@ class SharedArray:
         """(name, shape, dtype string): what :meth:`attach` needs."""
         return self._shm.name, self.shape, self.dtype.str
 
-    def close(self) -> None:
-        """Detach (the view is dropped first)."""
+    def _drop_views(self) -> None:
         self.array = None  # type: ignore[assignment]
-        try:
-            self._shm.close()
-        except BufferError:
-            pass
-
-    def unlink(self) -> None:
-        """Free the block (creator only); safe to call twice."""
-        if self._owner:
-            try:
-                self._shm.unlink()
-            except FileNotFoundError:
-                pass

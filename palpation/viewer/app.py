@@ -33,7 +33,7 @@ from palpation.viewer import import_pyglet
 from palpation.viewer.gl_scene import SceneRenderer
 from palpation.viewer.sources import StateSource, view_state
 
-__all__ = ["PalpationViewer", "run_window", "PRESS_STEP_M", "KEY_PRESS_M"]
+__all__ = ["PalpationViewer", "run_window", "bind_events", "PRESS_STEP_M", "KEY_PRESS_M"]
 
 #: Press depth change per wheel notch, metres.
 PRESS_STEP_M = 20e-6
@@ -201,26 +201,11 @@ class PalpationViewer:
         self._label.draw()
 
 
-def run_window(make_viewer: Callable[[], PalpationViewer], width_px: int = 1100, height_px: int = 800,
-               title: str = "palpate view", should_stop: Callable[[], bool] | None = None,
-               max_fps: float = 120.0) -> None:
-    """Open an interactive window, build the viewer in its GL context, run until closed.
-
-    ``make_viewer()`` is called once the window (and its OpenGL context) exists.  Returns
-    normally on window close, Esc or ``should_stop()``; the caller stops the servo loop.
-    """
+def bind_events(window, viewer: PalpationViewer) -> None:
+    """Connect a pyglet window's input events to ``viewer`` (the table in the module docstring)."""
     pyglet = import_pyglet()
     key = pyglet.window.key
     mouse = pyglet.window.mouse
-    config = pyglet.gl.Config(double_buffer=True, depth_size=24, major_version=3, minor_version=3)
-    try:
-        window = pyglet.window.Window(width_px, height_px, caption=title, resizable=True, config=config)
-    except Exception as exc:
-        from palpation.viewer import ViewerUnavailable
-
-        raise ViewerUnavailable(f"cannot open a window ({type(exc).__name__}: {exc}); "
-                                "use --screenshot for offscreen rendering") from exc
-    viewer = make_viewer()
 
     @window.event
     def on_draw():
@@ -254,25 +239,51 @@ def run_window(make_viewer: Callable[[], PalpationViewer], width_px: int = 1100,
         key.C: lambda: setattr(viewer, "camera", viewer.renderer.default_camera()),
     }
 
+    def held_key(symbol, pressed: bool) -> bool:
+        """Shift (zoom with the wheel) and Space (press) act while held."""
+        if symbol in (key.LSHIFT, key.RSHIFT):
+            window._shift = pressed
+        elif symbol == key.SPACE:
+            viewer.on_press_key(pressed)
+        else:
+            return False
+        return True
+
     @window.event
     def on_key_press(symbol, modifiers):
-        if symbol in (key.LSHIFT, key.RSHIFT):
-            window._shift = True
-        elif symbol == key.SPACE:
-            viewer.on_press_key(True)
-        elif symbol == key.ESCAPE:
+        if held_key(symbol, True):
+            return
+        if symbol == key.ESCAPE:
             window.close()
             pyglet.app.exit()
             return pyglet.event.EVENT_HANDLED
-        elif symbol in actions:
+        if symbol in actions:
             actions[symbol]()
 
     @window.event
     def on_key_release(symbol, modifiers):
-        if symbol in (key.LSHIFT, key.RSHIFT):
-            window._shift = False
-        elif symbol == key.SPACE:
-            viewer.on_press_key(False)
+        held_key(symbol, False)
+
+
+def run_window(make_viewer: Callable[[], PalpationViewer], width_px: int = 1100, height_px: int = 800,
+               title: str = "palpate view", should_stop: Callable[[], bool] | None = None,
+               max_fps: float = 120.0) -> None:
+    """Open an interactive window, build the viewer in its GL context, run until closed.
+
+    ``make_viewer()`` is called once the window (and its OpenGL context) exists.  Returns
+    normally on window close, Esc or ``should_stop()``; the caller stops the servo loop.
+    """
+    pyglet = import_pyglet()
+    config = pyglet.gl.Config(double_buffer=True, depth_size=24, major_version=3, minor_version=3)
+    try:
+        window = pyglet.window.Window(width_px, height_px, caption=title, resizable=True, config=config)
+    except Exception as exc:
+        from palpation.viewer import ViewerUnavailable
+
+        raise ViewerUnavailable(f"cannot open a window ({type(exc).__name__}: {exc}); "
+                                "use --screenshot for offscreen rendering") from exc
+    viewer = make_viewer()
+    bind_events(window, viewer)
 
     def tick(dt):
         if should_stop is not None and should_stop():

@@ -127,3 +127,54 @@ def test_hud_text_is_drawn(gl_window, skin):
     top_left = img[:40, :200].astype(int)
     assert (top_left.min(axis=-1) > 200).sum() > 30  # light text on the dark background
     assert "1000 Hz" in viewer.hud_lines(viewer.last_snapshot)[1]
+
+
+def test_window_events_drive_the_mouse_stylus_camera_and_parameters(gl_window, skin):
+    from palpation.shared_state import POINTER_STATE, SeqlockRecord
+    from palpation.viewer import import_pyglet
+    from palpation.viewer.app import KEY_PRESS_M, PRESS_STEP_M, PalpationViewer, bind_events
+    from palpation.viewer.gl_scene import SceneRenderer
+
+    key, mouse = import_pyglet().window.key, import_pyglet().window.mouse
+    pointer = SeqlockRecord(POINTER_STATE)
+    sent = []
+    viewer = PalpationViewer(SceneRenderer(skin.height_m, skin.spacing_m), StaticSource({"stiffness_n_per_m": 800.0}),
+                             pointer=pointer, send_parameter=lambda n, v: sent.append((n, v)))
+    gl_window.push_handlers()
+    try:
+        bind_events(gl_window, viewer)
+
+        dispatcher = import_pyglet().event.EventDispatcher
+
+        def send(*event):  # as the event loop delivers it (no window queue)
+            dispatcher.dispatch_event(gl_window, *event)
+
+        send("on_draw")
+        assert viewer.size_px == (W, H) and viewer.frames == 1
+        top = viewer.top_z_m
+        spot = np.array([50 * SPACING, 40 * SPACING, top])
+        x, y = viewer.camera.project(viewer.renderer.to_display(spot), W, H)[0]
+        send("on_mouse_motion", x, y, 0, 0)
+        rec = pointer.read()
+        assert rec["active"] == 1.0 and np.allclose(rec["target_m"], spot, atol=2e-6)  # x-y under the pointer
+        send("on_mouse_scroll", x, y, 0, -3)  # three notches towards the user: press
+        assert pointer.read()["target_m"][2] == pytest.approx(top - 3 * PRESS_STEP_M)
+        send("on_key_press", key.SPACE, 0)
+        assert pointer.read()["target_m"][2] == pytest.approx(top - 3 * PRESS_STEP_M - KEY_PRESS_M)
+        send("on_key_release", key.SPACE, 0)
+        assert pointer.read()["target_m"][2] == pytest.approx(top - 3 * PRESS_STEP_M)
+        d = viewer.camera.distance_m
+        send("on_key_press", key.LSHIFT, 0)
+        send("on_mouse_scroll", x, y, 0, 2)  # Shift + wheel zooms instead
+        send("on_key_release", key.LSHIFT, 0)
+        assert viewer.camera.distance_m == pytest.approx(d * 0.81)
+        yaw = viewer.camera.yaw_deg
+        send("on_mouse_drag", x, y, 20, 0, mouse.LEFT, 0)
+        assert viewer.camera.yaw_deg != yaw
+        send("on_key_press", key.BRACKETRIGHT, 0)
+        send("on_key_press", key.G, 0)
+        assert sent == [("stiffness_n_per_m", 1000.0), ("friction", pytest.approx(0.05))]
+    finally:
+        gl_window.pop_handlers()
+        pointer.close()
+        pointer.unlink()

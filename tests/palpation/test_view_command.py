@@ -160,3 +160,24 @@ def test_device_fault_closes_the_viewer_and_is_reported(hf_file, probe_servo, ca
                  "--duration-s", "20", "--size", "120x90"]) == 1
     assert "stopped on a fault: device error: read failed: DeviceTimeout" in capsys.readouterr().err
     assert np.array_equal(probe_servo.read()["force_n"], np.zeros(3))
+
+
+def test_ctrl_c_stops_viewer_and_servo_loop(hf_file, tmp_path):
+    import os
+    import signal
+    import time
+
+    rec = tmp_path / "interrupted"
+    proc = subprocess.Popen([sys.executable, "-m", "palpation", "view", "--heightfield", str(hf_file), "--record",
+                             str(rec), "--duration-s", "60", "--size", "100x80"], cwd=REPO_ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        time.sleep(4.0)
+        os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does: the whole group
+        out, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    assert "palpate: interrupted" in err
+    assert (rec / "trace.npz").is_file()  # the servo process saved the session on its way out

@@ -152,8 +152,8 @@ class LiveLoop:
         self._clock.start()
         return self._clock
 
-    def tick(self, t_s: float, lateness_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-        """Run one tick; returns (device point, proxy, force, contact) for the live state.
+    def tick(self, t_s: float, lateness_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
+        """Run one tick; returns (device point, proxy, force, contact, engaged) for the live state.
 
         Positions in the heightfield frame (metres), force in newtons.  Raises
         :class:`DeviceError` when the loop stopped on a device fault (it has zeroed already).
@@ -167,7 +167,8 @@ class LiveLoop:
         device = scene.to_heightfield(state.position_m) if state is not None else np.full(3, np.nan)
         proxy = tick.proxy
         proxy_hf = scene.to_heightfield((proxy.x, proxy.y, proxy.z)) if proxy.contact else device
-        return device, proxy_hf, np.asarray(tick.force_n), 1.0 if proxy.contact else 0.0
+        return (device, proxy_hf, np.asarray(tick.force_n), 1.0 if proxy.contact else 0.0,
+                1.0 if servo.safety.engaged else 0.0)
 
     @property
     def finished(self) -> bool:

@@ -434,7 +434,7 @@ def _servo_main(spec: ServoSpec, stop_event: Any, params: Any, results: Any) -> 
                     result.trace_path = str(loop.save_trace(spec.record_dir))
                 except Exception as exc:
                     result.messages.append(f"saving the trace failed: {exc}")
-        live.write({"force_n": np.zeros(3), "contact": 0.0,
+        live.write({"force_n": np.zeros(3), "contact": 0.0, "engaged": 0.0,
                     "status": STATUS_FAULTED if result.fault else STATUS_STOPPED})
         results.put(result)
         live.close()
@@ -474,12 +474,12 @@ def _run(loop: Any, spec: ServoSpec, live: SeqlockRecord, stop_event: Any, param
             if spec.duration_s is not None and t_s >= spec.duration_s:
                 result.stop_reason = "duration reached"
                 break
-            device_m, proxy_m, force_n, contact = loop.tick(t_s, lateness)
+            device_m, proxy_m, force_n, contact, engaged = loop.tick(t_s, lateness)
             k += 1
             now = time.perf_counter() - t_wall0
             stats.add(now, lateness)
             record = {"tick": float(k), "t_s": t_s, "device_m": device_m, "proxy_m": proxy_m,
-                      "force_n": force_n, "contact": contact}
+                      "force_n": force_n, "contact": contact, "engaged": engaged}
             if k % STATS_TICKS == 0:
                 record.update(stats.summary(now))
             live.write(record)

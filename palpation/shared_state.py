@@ -86,6 +86,7 @@ LIVE_STATE = RecordLayout("live", (
     ("proxy_m", 3),           # proxy (god object), heightfield frame
     ("force_n", 3),           # force written to the device
     ("contact", 1),           # 1 in contact, else 0
+    ("engaged", 1),           # 1 while the safety envelope passes force, else 0
     ("rate_hz", 1),           # ticks per second over the last second
     ("on_time_fraction", 1),  # fraction of on-time ticks over the last second
     ("lateness_p99_s", 1),    # 99th percentile lateness over the last second

@@ -133,7 +133,11 @@ def run(args: argparse.Namespace) -> int:
                 stiffness_n_per_m=None if args.stiffness_n_per_mm is None else args.stiffness_n_per_mm * 1e3,
                 friction=args.friction, height_gain=args.height_gain, scale=args.scale,
             )
-            servo.start()
+            try:
+                servo.start()
+            except Exception:
+                servo = None  # start() has stopped it and says why
+                raise
             yield_cpu_to_servo()  # before the GL context: its rasteriser threads inherit it
             source = servo
             mode = "mouse stylus" if args.device is None else args.device

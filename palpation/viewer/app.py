@@ -153,6 +153,8 @@ class PalpationViewer:
         """The read-out: contact and force, loop rate and punctuality, parameters, mode."""
         f = np.asarray(snap.get("force_n", np.zeros(3)), dtype=np.float64)
         contact = "CONTACT" if snap.get("contact", 0.0) >= 0.5 else "no contact"
+        if snap.get("tick", 0.0) > 0 and snap.get("engaged", 1.0) < 0.5:
+            contact += " - force off (safety): lift off to re-engage"
         status = _STATUS_TEXT.get(float(snap.get("status", 0.0)), "starting")
         fps = self.fps()
         lines = [

@@ -105,6 +105,8 @@ class ReplaySource:
         self.force = np.stack([columns[f"force_{a}_n"] for a in "xyz"], axis=1).astype(np.float64)
         self.contact = np.asarray(columns["contact"], dtype=np.float64)
         self.lateness = np.asarray(columns["lateness_s"], dtype=np.float64)
+        # Optional: traces of palpate --sim / --record have it; the HUD shows it when present.
+        self.engaged = np.asarray(columns["engaged"], dtype=np.float64) if "engaged" in columns else None
         self.parameters = {k: float(v) for k, v in (parameters or {}).items()}
         self.parameter_changes = sorted((float(t), str(n), float(v)) for t, n, v in parameter_changes)
         self.speed = float(speed)
@@ -135,6 +137,7 @@ class ReplaySource:
         snap.update(
             tick=float(k + 1), t_s=float(self.t[k]), device_m=self.device[k], proxy_m=self.proxy[k],
             force_n=self.force[k], contact=float(self.contact[k]),
+            engaged=1.0 if self.engaged is None else float(self.engaged[k]),
             rate_hz=float((k - lo) / span) if span > 0 else 0.0,
             on_time_fraction=float(np.mean(window <= ON_TIME_BOUND_S)),
             lateness_p99_s=float(np.percentile(window, 99)), lateness_max_s=float(window.max()),

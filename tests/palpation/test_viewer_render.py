@@ -122,11 +122,14 @@ def test_force_arrow_drawn_along_the_force(gl_window, skin):
 
 
 def test_hud_text_is_drawn(gl_window, skin):
-    viewer = _viewer(skin, {"tick": 1.0, "rate_hz": 1000.0})
+    viewer = _viewer(skin, {"tick": 1.0, "rate_hz": 1000.0, "engaged": 1.0})
     img = _frame(viewer, hud=True)
     top_left = img[:40, :200].astype(int)
     assert (top_left.min(axis=-1) > 200).sum() > 30  # light text on the dark background
     assert "1000 Hz" in viewer.hud_lines(viewer.last_snapshot)[1]
+    assert "force off" not in viewer.hud_lines(viewer.last_snapshot)[0]
+    tripped = dict(viewer.last_snapshot, contact=1.0, engaged=0.0)
+    assert "force off (safety): lift off to re-engage" in viewer.hud_lines(tripped)[0]
 
 
 def test_window_events_drive_the_mouse_stylus_camera_and_parameters(gl_window, skin):

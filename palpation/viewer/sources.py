@@ -13,19 +13,17 @@ from typing import Any, Callable, Mapping, Protocol, Sequence
 
 import numpy as np
 
+from palpation.realtime import ON_TIME_BOUND_S
 from palpation.shared_state import LIVE_STATE, STATUS_RUNNING, STATUS_STOPPED
 from palpation.viewer.gl_scene import ViewState
 
 __all__ = ["StateSource", "StaticSource", "ReplaySource", "view_state", "empty_snapshot",
-           "TRACE_COLUMNS", "ON_TIME_BOUND_S"]
+           "TRACE_COLUMNS"]
 
 #: The trace columns a replay needs (the names of ``palpate --sim``'s trace.csv / trace.npz).
 TRACE_COLUMNS = ("t_s", "device_x_m", "device_y_m", "device_z_m", "proxy_x_m", "proxy_y_m", "proxy_z_m",
                  "force_x_n", "force_y_n", "force_z_n", "contact", "lateness_s")
 
-#: A tick is on time when it starts at most this late against its schedule (half a 1 kHz
-#: period: the force it writes still lands in its own period).
-ON_TIME_BOUND_S = 0.5e-3
 
 
 class StateSource(Protocol):

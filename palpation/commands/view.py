@@ -158,6 +158,11 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if servo is not None:
             _report(servo.stop())
+            if servo.result.trace_path:
+                try:
+                    _session_outputs(Path(servo.result.trace_path), hf, mode)
+                except (ValueError, OSError) as exc:  # the trace itself is saved; say what is missing
+                    print(f"palpate view: warning: no plot/summary for the session: {exc}", file=sys.stderr)
         if window is not None:
             window.close()
     return 1 if (servo is not None and servo.result is not None and servo.result.fault) else 0
@@ -192,6 +197,29 @@ def _interactive(make_viewer, servo, mode: str, args: argparse.Namespace, width:
         return servo is not None and not servo.is_alive()
 
     run_window(make_viewer, width, height, title=f"palpate view - {mode}", should_stop=should_stop)
+
+
+def _session_outputs(trace_path: Path, hf, mode: str) -> None:
+    """Beside a recorded trace, what ``palpate --sim`` writes too: ``force_trace.png`` and ``summary.json``."""
+    import json
+
+    from depth.fileio import atomic_write
+    from palpation.metrics import summarise
+    from palpation.scene import Scene
+    from palpation.trace import load_trace, plot_trace
+
+    trace = load_trace(trace_path)
+    if len(trace) < 2:
+        return
+    out_dir = trace_path.parent
+    scene = Scene(**trace.metadata.get("scene", {}))
+    summary = summarise(trace, hf, scene)
+    summary.update({"ticks": len(trace), "source": "palpate view", "device": mode,
+                    "parameter_changes": trace.metadata.get("parameter_changes", [])})
+    with atomic_write(out_dir / "summary.json", "w") as fh:
+        json.dump(summary, fh, indent=2, sort_keys=True, default=str)
+    plot_trace(trace, out_dir / "force_trace.png", hf.z, hf.spacing_m, title=f"palpate view session ({mode})")
+    print(f"palpate view: wrote summary.json and force_trace.png to {out_dir}/")
 
 
 def _report(result) -> None:

@@ -100,6 +100,7 @@ def test_record_a_session_then_replay_it(hf_file, tmp_path):
 
     trace = load_trace(rec / "trace.npz")
     assert len(trace) > 300 and (rec / "trace.csv").is_file()
+    assert (rec / "force_trace.png").is_file() and (rec / "summary.json").is_file()  # as palpate --sim
     assert trace.metadata["render_params"]["stiffness_n_per_m"] == 500.0
     assert np.all(np.diff(trace["t_s"]) > 0)
     shot = tmp_path / "replay.png"

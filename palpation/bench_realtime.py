@@ -31,7 +31,7 @@ DEFAULT_DEVICE = "sim:raster?lines=20"
 
 
 def run_phase(hf, hf_path: str, seconds: float, device_uri: str, render: bool, size: tuple[int, int],
-              fifo: bool = True) -> dict:
+              fifo: bool = True, yield_cpu: bool = True) -> dict:
     """One phase: the servo process for ``seconds``, with or without rendering here."""
     from palpation.realtime import ServoProcess, lateness_summary, yield_cpu_to_servo
 
@@ -46,7 +46,7 @@ def run_phase(hf, hf_path: str, seconds: float, device_uri: str, render: bool, s
     try:
         t_end = t_start + seconds
         if render:  # as palpate view does: servo first, then yield the CPU, then the GL context
-            priority = yield_cpu_to_servo()
+            priority = yield_cpu_to_servo() if yield_cpu else "unchanged (--no-yield)"
             from palpation.viewer.offscreen import offscreen_window
 
             window = offscreen_window(*size)
@@ -95,6 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=10.0, help="length of each phase (default 10)")
     parser.add_argument("--device", default=DEFAULT_DEVICE, help=f"device URI of the servo loop (default {DEFAULT_DEVICE})")
     parser.add_argument("--no-fifo", action="store_true", help="do not ask for SCHED_FIFO (as an unprivileged user gets)")
+    parser.add_argument("--no-yield", action="store_true", help="the viewer keeps its CPU priority (no nice +10)")
     parser.add_argument("--heightfield", default=None, help="heightfield (default: bundled sample)")
     parser.add_argument("--size", default="1100x800", help="frame size of the viewer (default 1100x800)")
     parser.add_argument("--out", default="bench-out/realtime.json", help="JSON output (default bench-out/realtime.json)")
@@ -128,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
           f"  (on time = at most {ON_TIME_BOUND_S * 1e3:g} ms late)")
     report = {"date": time.strftime("%Y-%m-%d"), "machine": platform.platform(), "python": platform.python_version(),
               "seconds_per_phase": args.seconds, "device": args.device, "frame_size": list(size),
-              "fifo_requested": not args.no_fifo,
+              "fifo_requested": not args.no_fifo, "viewer_yields_cpu": not args.no_yield,
               "on_time_bound_s": ON_TIME_BOUND_S, "phases": phases, "ratio_with_viewer_over_alone": ratios}
     with atomic_write(Path(args.out), "w") as fh:
         json.dump(report, fh, indent=2)

@@ -29,7 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--heightfield", metavar="FILE.npz", help="heightfield to show (default: bundled skin sample)")
     src = parser.add_mutually_exclusive_group()
     src.add_argument("--device", metavar="URI", help="haptic device URI, e.g. sim:raster (default: mouse stylus)")
-    src.add_argument("--replay", metavar="TRACE.npz", help="replay a recorded trace instead of a live session")
+    src.add_argument("--replay", metavar="TRACE.npz",
+                     help="replay a recorded trace instead of a live session (on the heightfield it was recorded on, "
+                          "when --heightfield is not given and that file is still there)")
     parser.add_argument("--lightfield", metavar="LF.npz", help="drape the centre view of this light field over the skin")
     parser.add_argument("--screenshot", metavar="OUT.png", help="render offscreen, write one frame, exit")
     parser.add_argument("--screenshot-after-s", type=float, default=1.5,
@@ -86,11 +88,22 @@ def _albedo(path: str | None, hf_shape: tuple[int, int]):
     return view
 
 
-def _replay_source(path: str, speed: float, loop: bool):
-    from palpation.trace import COLUMNS, load_trace
+def _heightfield_path(args: argparse.Namespace, trace) -> Path:
+    """``--heightfield``, else the one a replayed trace was recorded on (if still there), else the sample."""
+    from palpation.samples import sample_heightfield_path
+
+    if args.heightfield:
+        return Path(args.heightfield)
+    recorded = str(trace.metadata.get("heightfield", "")) if trace is not None else ""
+    if recorded and Path(recorded).is_file():
+        return Path(recorded)
+    return sample_heightfield_path()
+
+
+def _replay_source(trace, speed: float, loop: bool):
+    from palpation.trace import COLUMNS
     from palpation.viewer.sources import ReplaySource
 
-    trace = load_trace(path)
     meta = trace.metadata
     render = meta.get("render_params", {}) if isinstance(meta.get("render_params"), dict) else {}
     scene = meta.get("scene", {}) if isinstance(meta.get("scene"), dict) else {}
@@ -106,11 +119,15 @@ def _replay_source(path: str, speed: float, loop: bool):
 def run(args: argparse.Namespace) -> int:
     """Open the viewer (or write a screenshot)."""
     from depth.heightfield import load_heightfield
-    from palpation.samples import sample_heightfield_path
 
     _check(args)
     width, height = _size(args.size)
-    hf_path = Path(args.heightfield) if args.heightfield else sample_heightfield_path()
+    trace = None
+    if args.replay:
+        from palpation.trace import load_trace
+
+        trace = load_trace(args.replay)
+    hf_path = _heightfield_path(args, trace)
     hf = load_heightfield(hf_path)
     albedo = _albedo(args.lightfield, hf.z.shape)
     from palpation.viewer import import_pyglet
@@ -123,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
     window = None
     try:
         if args.replay:
-            source = _replay_source(args.replay, args.speed, loop=not args.screenshot)
+            source = _replay_source(trace, args.speed, loop=not args.screenshot)
             mode = f"replay {Path(args.replay).name}"
         else:
             from palpation.realtime import ServoProcess, yield_cpu_to_servo

@@ -103,10 +103,16 @@ def test_record_a_session_then_replay_it(hf_file, tmp_path):
     assert (rec / "force_trace.png").is_file() and (rec / "summary.json").is_file()  # as palpate --sim
     assert trace.metadata["render_params"]["stiffness_n_per_m"] == 500.0
     assert np.all(np.diff(trace["t_s"]) > 0)
+    assert trace.metadata["heightfield"] == str(hf_file)
     shot = tmp_path / "replay.png"
-    assert main(["view", "--heightfield", str(hf_file), "--replay", str(rec / "trace.npz"), "--screenshot",
+    assert main(["view", "--replay", str(rec / "trace.npz"), "--screenshot",
                  str(shot), "--size", "200x150", "--screenshot-after-s", "0.1"]) == 0
     assert _png(shot).shape == (150, 200, 3)
+    import argparse
+
+    from palpation.commands.view import _heightfield_path
+
+    assert _heightfield_path(argparse.Namespace(heightfield=None), trace) == hf_file  # replayed on its own skin
 
 
 def test_screenshot_of_a_simulated_stroke(hf_file, tmp_path):

@@ -240,6 +240,9 @@ def _session_outputs(trace_path: Path, hf, mode: str) -> None:
 
 
 def _report(result) -> None:
+    if not result.fault:
+        print(f"palpate view: servo loop stopped ({result.stop_reason or 'no reason given'}) after "
+              f"{result.ticks} ticks; force zeroed")
     if result.trace_path:
         print(f"palpate view: session trace saved to {result.trace_path}")
     for message in result.messages:

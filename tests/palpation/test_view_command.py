@@ -169,6 +169,7 @@ def test_device_fault_closes_the_viewer_and_is_reported(hf_file, probe_servo, ca
     assert np.array_equal(probe_servo.read()["force_n"], np.zeros(3))
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_viewer_and_servo_loop(hf_file, tmp_path):
     import os
     import signal

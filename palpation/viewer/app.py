@@ -5,10 +5,11 @@ interactive window (:func:`run_window`), an offscreen frame (tests, ``--screensh
 benchmark loop.  Input (window coordinates, pixels, origin bottom-left):
 
 =====================  ===================================================================
-pointer motion         mouse stylus: x-y of the point under the pointer on the skin's top plane
+pointer motion         mouse stylus: x-y of the skin point under the pointer
 wheel                  mouse stylus: press deeper / lift (``PRESS_STEP_M`` per notch);
                        zoom when there is no mouse stylus
 Space (held)           mouse stylus: press ``KEY_PRESS_M`` deeper while held
+T                      mouse stylus: press below the skin under it (default) / below its top
 Shift + wheel, + / -   zoom
 left drag              orbit
 right / middle drag    pan
@@ -31,6 +32,7 @@ import numpy as np
 from palpation.shared_state import STATUS_FAULTED, STATUS_RUNNING, STATUS_STOPPED, SeqlockRecord
 from palpation.viewer import import_pyglet
 from palpation.viewer.gl_scene import SceneRenderer
+from palpation.viewer.picking import HeightfieldPicker
 from palpation.viewer.sources import StateSource, view_state
 
 __all__ = ["PalpationViewer", "run_window", "bind_events", "PRESS_STEP_M", "KEY_PRESS_M"]
@@ -66,6 +68,8 @@ class PalpationViewer:
         self.send_parameter = send_parameter
         self.mode = mode
         self.camera = renderer.default_camera()
+        self.picker = HeightfieldPicker(renderer.z, renderer.spacing_m)
+        self.follow_surface = True
         self.press_depth_m = 0.0
         self.key_pressed = False
         self.last_pointer_px: tuple[float, float] | None = None
@@ -78,24 +82,37 @@ class PalpationViewer:
     # -- mouse stylus ------------------------------------------------------------------------
     @property
     def top_z_m(self) -> float:
-        """Height of the plane the mouse stylus moves on when not pressing (skin's top), metres."""
+        """Height of the skin's highest point, metres (the plane of the ``plane`` press mode)."""
         return self.renderer.z_range_m[1]
 
     def target_at(self, x_px: float, y_px: float) -> np.ndarray | None:
         """The mouse stylus's target for the pointer at window point (x, y): heightfield frame.
 
-        x-y: where the ray under the pointer meets the skin's top plane (exaggerated in the
-        picture), clamped to the patch; z: the top minus the press depth.  ``None`` when the
-        ray misses the plane (pointer above the horizon).
+        x-y: the skin point under the pointer (the ray meets the exaggerated relief, see
+        :mod:`.picking`; off the patch: the top plane, clamped to the patch's border).  z: the
+        press depth below the skin at that point (``follow_surface``, the default: the stylus
+        rides the relief and the wheel sets how deep it presses) or below the skin's highest
+        point (plane mode, key T: a hand held at one height, the relief comes up to meet it).
+        ``None`` when the ray points above the horizon.
         """
         w, h = self.size_px
         e = self.renderer.settings.exaggeration
-        hit = self.camera.pick_plane(x_px, y_px, w, h, self.top_z_m * e)
+        origin, direction = self.camera.ray(x_px, y_px, w, h)
+        hit = self.picker.intersect(origin, direction, e)
         if hit is None:
-            return None
+            hit = self.camera.pick_plane(x_px, y_px, w, h, self.top_z_m * e)
+            if hit is None:
+                return None
         wx, wy = self.renderer.extent_m
+        x, y = min(max(hit[0], 0.0), wx), min(max(hit[1], 0.0), wy)
         press = self.press_depth_m + (KEY_PRESS_M if self.key_pressed else 0.0)
-        return np.array([min(max(hit[0], 0.0), wx), min(max(hit[1], 0.0), wy), self.top_z_m - press])
+        base = float(self.picker.height_at(x, y)[0]) if self.follow_surface else self.top_z_m
+        return np.array([x, y, base - press])
+
+    def toggle_follow_surface(self) -> None:
+        """Switch the press mode between following the relief and a fixed plane."""
+        self.follow_surface = not self.follow_surface
+        self._publish_pointer()
 
     def _publish_pointer(self) -> None:
         if self.pointer is None or self.last_pointer_px is None:
@@ -167,7 +184,8 @@ class PalpationViewer:
         ]
         if self.pointer is not None:
             press = self.press_depth_m + (KEY_PRESS_M if self.key_pressed else 0.0)
-            lines.append(f"mouse stylus: press {1e3 * press:.2f} mm (wheel, Space)")
+            where = "below the skin (T: below its top)" if self.follow_surface else "below the skin's top (T: below the skin)"
+            lines.append(f"mouse stylus: press {1e3 * press:.2f} mm {where} (wheel, Space)")
         return lines
 
     def fps(self) -> float:
@@ -239,6 +257,7 @@ def bind_events(window, viewer: PalpationViewer) -> None:
         key.PLUS: lambda: viewer.camera.zoom(0.9), key.EQUAL: lambda: viewer.camera.zoom(0.9),
         key.MINUS: lambda: viewer.camera.zoom(1 / 0.9),
         key.C: lambda: setattr(viewer, "camera", viewer.renderer.default_camera()),
+        key.T: viewer.toggle_follow_surface,
     }
 
     def held_key(symbol, pressed: bool) -> bool:

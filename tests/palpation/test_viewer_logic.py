@@ -119,3 +119,22 @@ def test_static_source_hides_markers_until_a_tick():
     assert view_state(StaticSource({}).read()).device_m is None
     state = view_state(StaticSource({"tick": 3.0, "device_m": np.ones(3), "contact": 1.0}).read())
     assert np.array_equal(state.device_m, np.ones(3)) and state.contact
+
+
+def test_picker_finds_the_skin_point_under_a_ray_despite_relief():
+    from palpation.viewer.picking import HeightfieldPicker
+
+    yy, xx = np.mgrid[0:60, 0:80]
+    z = 4e-4 * np.exp(-((xx - 40) ** 2 + (yy - 30) ** 2) / 300.0)  # a dome
+    picker = HeightfieldPicker(z, (1e-4, 1e-4))
+    assert picker.height_at(4e-3, 3e-3)[0] == pytest.approx(4e-4)
+    assert picker.height_at(-1.0, -1.0)[0] == pytest.approx(z[0, 0])  # clamped to the patch
+    e = 6.0
+    target = np.array([3.3e-3, 2.1e-3, 0.0])
+    target[2] = picker.height_at(target[0], target[1])[0] * e
+    direction = np.array([0.0, 0.6, -0.8])
+    origin = target - 0.02 * direction
+    hit = picker.intersect(origin, direction, e)
+    assert np.allclose(hit, target, atol=2e-6)
+    assert picker.intersect(origin, -direction, e) is None  # looking up
+    assert picker.intersect(np.array([1.0, 1.0, 0.01]), np.array([0, 0, -1.0]), e) is None  # off the patch

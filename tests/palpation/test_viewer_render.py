@@ -154,18 +154,21 @@ def test_window_events_drive_the_mouse_stylus_camera_and_parameters(gl_window, s
 
         send("on_draw")
         assert viewer.size_px == (W, H) and viewer.frames == 1
-        top = viewer.top_z_m
-        spot = np.array([50 * SPACING, 40 * SPACING, top])
+        x0, y0 = 50 * SPACING, 40 * SPACING
+        skin_z = float(skin.height_m[40, 50])
+        spot = np.array([x0, y0, skin_z])
         x, y = viewer.camera.project(viewer.renderer.to_display(spot), W, H)[0]
         send("on_mouse_motion", x, y, 0, 0)
         rec = pointer.read()
-        assert rec["active"] == 1.0 and np.allclose(rec["target_m"], spot, atol=2e-6)  # x-y under the pointer
+        assert rec["active"] == 1.0  # the skin point under the pointer, touching it
+        assert np.allclose(rec["target_m"], spot, atol=3e-6)
         send("on_mouse_scroll", x, y, 0, -3)  # three notches towards the user: press
-        assert pointer.read()["target_m"][2] == pytest.approx(top - 3 * PRESS_STEP_M)
+        assert pointer.read()["target_m"][2] == pytest.approx(skin_z - 3 * PRESS_STEP_M, abs=1e-6)
         send("on_key_press", key.SPACE, 0)
-        assert pointer.read()["target_m"][2] == pytest.approx(top - 3 * PRESS_STEP_M - KEY_PRESS_M)
+        assert pointer.read()["target_m"][2] == pytest.approx(skin_z - 3 * PRESS_STEP_M - KEY_PRESS_M, abs=1e-6)
         send("on_key_release", key.SPACE, 0)
-        assert pointer.read()["target_m"][2] == pytest.approx(top - 3 * PRESS_STEP_M)
+        send("on_key_press", key.T, 0)  # plane mode: below the skin's highest point
+        assert pointer.read()["target_m"][2] == pytest.approx(viewer.top_z_m - 3 * PRESS_STEP_M)
         d = viewer.camera.distance_m
         send("on_key_press", key.LSHIFT, 0)
         send("on_mouse_scroll", x, y, 0, 2)  # Shift + wheel zooms instead

@@ -112,8 +112,8 @@ class LiveLoop:
         if self.scene is None or self.info != device.info:
             self.place(device.info)
         changes = {}
-        if self.spec.stiffness_n_per_m is not None:
-            changes["stiffness_n_per_m"] = min(float(self.spec.stiffness_n_per_m), device.info.max_stiffness_n_per_m)
+        if self.spec.stiffness_n_per_m is not None:  # refused above the device's maximum, as palpate --sim does
+            changes["stiffness_n_per_m"] = float(self.spec.stiffness_n_per_m)
         if self.spec.friction is not None:
             changes.update(self._friction_fields(float(self.spec.friction)))
         self._render = self._checked(self._render.with_changes(**changes))

@@ -414,8 +414,14 @@ def _servo_main(spec: ServoSpec, stop_event: Any, params: Any, results: Any) -> 
     except BaseException as exc:  # every fault ends here: device errors, loop faults, bugs
         from devices.base import DeviceError
 
-        kind = "device error" if isinstance(exc, DeviceError) else "loop fault"
-        name = "" if type(exc) is DeviceError else f"{type(exc).__name__}: "  # the loop's own report
+        if isinstance(exc, DeviceError):
+            kind = "device error"
+        elif isinstance(exc, ValueError) and result.ticks == 0 and not result.stop_reason:
+            kind = "invalid setting"  # refused before the first tick (placement, parameters)
+        else:
+            kind = "loop fault"
+        # DeviceError is the loop's own report, an invalid setting a message for the user
+        name = "" if type(exc) is DeviceError or kind == "invalid setting" else f"{type(exc).__name__}: "
         result.fault = f"{kind}: {name}{exc}"
         result.messages.append(traceback.format_exc())
     finally:
@@ -476,6 +482,7 @@ def _run(loop: Any, spec: ServoSpec, live: SeqlockRecord, stop_event: Any, param
                 break
             device_m, proxy_m, force_n, contact, engaged = loop.tick(t_s, lateness)
             k += 1
+            result.ticks = k
             now = time.perf_counter() - t_wall0
             stats.add(now, lateness)
             record = {"tick": float(k), "t_s": t_s, "device_m": device_m, "proxy_m": proxy_m,
@@ -488,7 +495,6 @@ def _run(loop: Any, spec: ServoSpec, live: SeqlockRecord, stop_event: Any, param
             if loop.finished:
                 result.stop_reason = "stroke finished"
                 break
-    result.ticks = k
     result.lateness_s = stats.keep[:stats.kept].copy()
 
 

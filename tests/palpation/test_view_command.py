@@ -127,7 +127,8 @@ def test_screenshot_of_a_simulated_stroke(hf_file, tmp_path):
     (["--exaggeration", "-1"], "--exaggeration must be positive"),
     (["--replay", "/nonexistent/trace.npz", "--screenshot", "x.png"], "cannot read force trace"),
     (["--replay", "t.npz", "--record", "d"], "cannot be combined"),
-    (["--device", "nosuch:thing", "--screenshot", "x.png"], "servo loop did not start"),
+    (["--device", "nosuch:thing", "--screenshot", "x.png"], "servo loop did not start: device error"),
+    (["--stiffness-n-per-mm", "50", "--screenshot", "x.png"], "invalid setting: stiffness 50000 N/m"),
 ])
 def test_bad_input_is_one_line_error(argv, message, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)

@@ -133,15 +133,24 @@ class LiveLoop:
         return {"mu_kinetic": mu_kinetic, "mu_static": mu_kinetic * STATIC_TO_KINETIC}
 
     def _checked(self, params: RenderParams) -> RenderParams:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            check_params(params, self.tap.info, 1.0 / self.spec.rate_hz)
-        self.messages.extend(str(w.message) for w in caught)
+        """``params`` if the device can take them (``ValueError`` if not); passivity warnings kept."""
+        self._collecting_warnings(check_params, params, self.tap.info, 1.0 / self.spec.rate_hz)
         return params
 
+    def _collecting_warnings(self, func: Any, *args: Any) -> Any:
+        """Call ``func``; its warnings go to :attr:`messages` (reported at the end), not stderr."""
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            out = func(*args)
+        for warning in caught:
+            if str(warning.message) not in self.messages:  # each warning once per session
+                self.messages.append(str(warning.message))
+        return out
+
     def _make_servo(self) -> None:
-        self.servo = ServoLoop(self.tap, self.surface, self._render, scene=self.scene, recorder=self.recorder,
-                               period_s=1.0 / self.spec.rate_hz)
+        self.servo = self._collecting_warnings(
+            lambda: ServoLoop(self.tap, self.surface, self._render, scene=self.scene, recorder=self.recorder,
+                              period_s=1.0 / self.spec.rate_hz))
         if hasattr(self.tap.inner, "set_mapping"):
             self.tap.inner.set_mapping(self.scene.to_device)
 
@@ -190,10 +199,10 @@ class LiveLoop:
         if name == "stiffness_n_per_m":
             k = min(max(value, 1.0), self.tap.info.max_stiffness_n_per_m)
             self._render = self._checked(self._render.with_changes(stiffness_n_per_m=k))
-            self.servo.update_params(self._render)
+            self._collecting_warnings(self.servo.update_params, self._render)
         elif name == "friction":
             self._render = self._checked(self._render.with_changes(**self._friction_fields(max(value, 0.0))))
-            self.servo.update_params(self._render)
+            self._collecting_warnings(self.servo.update_params, self._render)
         elif name == "height_gain":
             if not value > 0:
                 raise ValueError(f"height_gain must be positive, got {value!r}")

@@ -41,7 +41,7 @@ __all__ = ["PalpationViewer", "run_window", "bind_events", "PRESS_STEP_M", "KEY_
 PRESS_STEP_M = 20e-6
 #: Extra press depth while Space is held, metres.
 KEY_PRESS_M = 150e-6
-#: Deepest press the mouse stylus may command below the skin's top, metres.
+#: Deepest press the mouse stylus may command (wheel), metres.
 MAX_PRESS_M = 2e-3
 
 _STATUS_TEXT = {STATUS_RUNNING: "running", STATUS_STOPPED: "stopped", STATUS_FAULTED: "FAULT"}

@@ -18,6 +18,7 @@ F / G                  friction down / up (-/+ 0.05)
 H / J                  height gain down / up (x 1/1.25, x 1.25)
 E / R                  height exaggeration of the picture down / up
 C                      reset the camera
+Space, Left / Right    replay: pause / resume, 1 s back / forward
 Esc, closing           quit (the servo loop zeroes the force and stops)
 =====================  ===================================================================
 """
@@ -136,9 +137,18 @@ class PalpationViewer:
         self._publish_pointer()
 
     def on_press_key(self, pressed: bool) -> None:
-        """The press key (Space) went down or up."""
+        """Space went down or up: the mouse stylus presses while it is held; a replay pauses."""
+        if self.pointer is None:
+            if pressed and hasattr(self.source, "toggle_pause"):
+                self.source.toggle_pause()
+            return
         self.key_pressed = bool(pressed)
         self._publish_pointer()
+
+    def on_seek(self, delta_s: float) -> None:
+        """Left / Right arrow: a replay jumps back / forward."""
+        if hasattr(self.source, "seek"):
+            self.source.seek(delta_s)
 
     def on_drag(self, dx_px: float, dy_px: float, orbit: bool) -> None:
         """Drag by (dx, dy) pixels: orbit (left button) or pan."""
@@ -180,7 +190,8 @@ class PalpationViewer:
             f"   late p99 {1e3 * snap.get('lateness_p99_s', 0.0):.2f} ms  max {1e3 * snap.get('lateness_max_s', 0.0):.2f} ms",
             f"stiffness {snap.get('stiffness_n_per_m', 0.0):.0f} N/m   friction {snap.get('friction', 0.0):.2f}"
             f"   height gain {snap.get('height_gain', 0.0):.2f}   picture x{self.renderer.settings.exaggeration:.0f}",
-            f"{self.mode}: {status}   t {snap.get('t_s', 0.0):7.2f} s   view {fps:4.0f} fps",
+            f"{self.mode}: {status}{' (paused)' if getattr(self.source, 'paused', False) else ''}"
+            f"   t {snap.get('t_s', 0.0):7.2f} s   view {fps:4.0f} fps",
         ]
         if self.pointer is not None:
             press = self.press_depth_m + (KEY_PRESS_M if self.key_pressed else 0.0)
@@ -258,6 +269,7 @@ def bind_events(window, viewer: PalpationViewer) -> None:
         key.MINUS: lambda: viewer.camera.zoom(1 / 0.9),
         key.C: lambda: setattr(viewer, "camera", viewer.renderer.default_camera()),
         key.T: viewer.toggle_follow_surface,
+        key.LEFT: lambda: viewer.on_seek(-1.0), key.RIGHT: lambda: viewer.on_seek(1.0),
     }
 
     def held_key(symbol, pressed: bool) -> bool:

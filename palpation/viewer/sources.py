@@ -111,19 +111,47 @@ class ReplaySource:
         self.loop = loop
         self._clock = clock
         self._t0 = clock()
+        self._paused_at: float | None = None
         self.duration_s = float(self.t[-1] - self.t[0])
+
+    def _elapsed(self) -> float:
+        """Trace seconds played so far (speed applied, pauses and seeks included)."""
+        if self._paused_at is not None:
+            return self._paused_at
+        return (self._clock() - self._t0) * self.speed
 
     def position_s(self) -> float:
         """Trace time now being shown, seconds from the trace's first row."""
-        elapsed = (self._clock() - self._t0) * self.speed
+        elapsed = self._elapsed()
         if self.loop and self.duration_s > 0:
             return elapsed % (self.duration_s + 1e-3)
-        return min(elapsed, self.duration_s)
+        return min(max(elapsed, 0.0), self.duration_s)
 
     @property
     def finished(self) -> bool:
         """Whether a non-looping replay has reached its end."""
-        return not self.loop and (self._clock() - self._t0) * self.speed >= self.duration_s
+        return not self.loop and self._elapsed() >= self.duration_s
+
+    @property
+    def paused(self) -> bool:
+        """Whether the replay is paused."""
+        return self._paused_at is not None
+
+    def toggle_pause(self) -> None:
+        """Pause, or resume where it was paused."""
+        if self._paused_at is None:
+            self._paused_at = self._elapsed()
+        else:
+            self._t0 = self._clock() - self._paused_at / self.speed
+            self._paused_at = None
+
+    def seek(self, delta_s: float) -> None:
+        """Jump ``delta_s`` trace seconds forward (negative: back), staying within the trace."""
+        target = min(max(self.position_s() + float(delta_s), 0.0), self.duration_s)
+        if self._paused_at is not None:
+            self._paused_at = target
+        else:
+            self._t0 = self._clock() - target / self.speed
 
     def read(self) -> dict[str, Any]:
         t = self.t[0] + self.position_s()

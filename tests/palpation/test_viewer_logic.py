@@ -138,3 +138,19 @@ def test_picker_finds_the_skin_point_under_a_ray_despite_relief():
     assert np.allclose(hit, target, atol=2e-6)
     assert picker.intersect(origin, -direction, e) is None  # looking up
     assert picker.intersect(np.array([1.0, 1.0, 0.01]), np.array([0, 0, -1.0]), e) is None  # off the patch
+
+
+def test_replay_pauses_resumes_and_seeks():
+    clock = [0.0]
+    replay = ReplaySource(_trace(), loop=False, clock=lambda: clock[0])
+    clock[0] = 0.5
+    replay.toggle_pause()
+    clock[0] = 1.5  # paused: time stands still
+    assert replay.paused and replay.read()["t_s"] == pytest.approx(0.5)
+    replay.seek(1.0)
+    assert replay.read()["t_s"] == pytest.approx(1.5)
+    replay.toggle_pause()
+    clock[0] = 1.75
+    assert not replay.paused and replay.read()["t_s"] == pytest.approx(1.75)
+    replay.seek(-10.0)  # clamped to the start
+    assert replay.read()["t_s"] == pytest.approx(0.0)

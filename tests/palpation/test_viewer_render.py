@@ -184,3 +184,30 @@ def test_window_events_drive_the_mouse_stylus_camera_and_parameters(gl_window, s
         gl_window.pop_handlers()
         pointer.close()
         pointer.unlink()
+
+
+def test_replay_keys_pause_and_seek(gl_window, skin):
+    from palpation.viewer import import_pyglet
+    from palpation.viewer.app import PalpationViewer, bind_events
+    from palpation.viewer.gl_scene import SceneRenderer
+    from palpation.viewer.sources import TRACE_COLUMNS, ReplaySource
+
+    pyglet = import_pyglet()
+    n = 3000
+    cols = {c: np.zeros(n) for c in TRACE_COLUMNS}
+    cols["t_s"] = np.arange(n) * 1e-3
+    clock = [0.0]
+    replay = ReplaySource(cols, loop=False, clock=lambda: clock[0])
+    viewer = PalpationViewer(SceneRenderer(skin.height_m, skin.spacing_m), replay, mode="replay")
+    gl_window.push_handlers()
+    try:
+        bind_events(gl_window, viewer)
+        send = lambda *event: pyglet.event.EventDispatcher.dispatch_event(gl_window, *event)  # noqa: E731
+        send("on_key_press", pyglet.window.key.SPACE, 0)
+        assert replay.paused and "(paused)" in viewer.hud_lines(replay.read())[3]
+        send("on_key_press", pyglet.window.key.RIGHT, 0)
+        assert replay.read()["t_s"] == pytest.approx(1.0)
+        send("on_key_press", pyglet.window.key.SPACE, 0)
+        assert not replay.paused
+    finally:
+        gl_window.pop_handlers()

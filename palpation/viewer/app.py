@@ -184,8 +184,12 @@ class PalpationViewer:
             contact += " - force off (safety): lift off to re-engage"
         status = _STATUS_TEXT.get(float(snap.get("status", 0.0)), "starting")
         fps = self.fps()
+        depth = ""
+        if snap.get("contact", 0.0) >= 0.5:  # how far the stylus is below its proxy, skin micrometres
+            gap = np.asarray(snap.get("proxy_m", np.zeros(3))) - np.asarray(snap.get("device_m", np.zeros(3)))
+            depth = f"   depth {1e6 * float(np.linalg.norm(gap)):.0f} µm"
         lines = [
-            f"{contact}   |F| {np.linalg.norm(f):.3f} N   (x {f[0]:+.3f}  y {f[1]:+.3f}  z {f[2]:+.3f})",
+            f"{contact}   |F| {np.linalg.norm(f):.3f} N   (x {f[0]:+.3f}  y {f[1]:+.3f}  z {f[2]:+.3f}){depth}",
             f"loop {snap.get('rate_hz', 0.0):6.0f} Hz   on time {100 * snap.get('on_time_fraction', 0.0):5.1f} %"
             f"   late p99 {1e3 * snap.get('lateness_p99_s', 0.0):.2f} ms  max {1e3 * snap.get('lateness_max_s', 0.0):.2f} ms",
             f"stiffness {snap.get('stiffness_n_per_m', 0.0):.0f} N/m   friction {snap.get('friction', 0.0):.2f}"

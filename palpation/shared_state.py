@@ -133,6 +133,14 @@ class _SharedBlock:
             except FileNotFoundError:
                 pass
 
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        """Leaving a ``with`` block closes the block and, for its creator, frees it."""
+        self.close()
+        self.unlink()
+
 
 class SeqlockRecord(_SharedBlock):
     """One record of ``layout`` in shared memory behind a seqlock (single writer).

@@ -25,10 +25,8 @@ class FakeClock:
 
 @pytest.fixture
 def pointer():
-    rec = SeqlockRecord(POINTER_STATE)
-    yield rec
-    rec.close()
-    rec.unlink()
+    with SeqlockRecord(POINTER_STATE) as rec:
+        yield rec
 
 
 def test_mouse_stylus_is_a_haptic_device_following_the_pointer_through_a_low_pass(pointer):

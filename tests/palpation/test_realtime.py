@@ -27,10 +27,8 @@ def hf() -> Heightfield:
 
 @pytest.fixture
 def probe():
-    rec = SeqlockRecord(PROBE)
-    yield rec
-    rec.close()
-    rec.unlink()
+    with SeqlockRecord(PROBE) as rec:
+        yield rec
 
 
 def _servo(hf, probe, mode="ok", tick=0, **options) -> ServoProcess:
@@ -69,17 +67,15 @@ def test_seqlock_reader_never_sees_a_torn_record():
 
 
 def test_seqlock_record_fields_round_trip_and_bad_name():
-    rec = SeqlockRecord(LIVE_STATE)
-    try:
+    with SeqlockRecord(LIVE_STATE) as rec:
         rec.write({"device_m": [1.0, 2.0, 3.0], "contact": 1.0})
         other = SeqlockRecord(LIVE_STATE, name=rec.name)
         got = other.read()
         assert np.array_equal(got["device_m"], [1.0, 2.0, 3.0]) and got["contact"] == 1.0 and got["tick"] == 0.0
         assert rec.sequence == 2
         other.close()
-    finally:
-        rec.close()
-        rec.unlink()
+    with pytest.raises(ValueError, match="no shared memory block"):  # freed on leaving the block
+        SeqlockRecord(LIVE_STATE, name=rec.name)
     with pytest.raises(ValueError, match="no shared memory block"):
         SeqlockRecord(LIVE_STATE, name="palpate-no-such-block")
 

@@ -117,7 +117,7 @@ def bench_compute(hf=None, seconds: float = 6.0) -> dict:
     from palpation.trace import COLUMNS, TraceRecorder
 
     hf = hf if hf is not None else load_heightfield(sample_heightfield_path())
-    sim = simulate(hf, "raster", duration_s=seconds)
+    sim = simulate(hf, "raster", duration_s=seconds, record_timing=True)
     trace, scene, surface = sim.trace, sim.scene, sim.surface
     s, zs = scene.scale, scene.z_scale
     origin = np.asarray(scene.origin_m)

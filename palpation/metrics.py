@@ -196,6 +196,7 @@ def summarise(trace: Trace, hf: Heightfield, scene: Scene, cutoff_hz: float = DE
         "lateness_ms": {"median": float(np.median(late) * 1e3) if n else 0.0,
                         "p99": float(np.percentile(late, 99) * 1e3) if n else 0.0,
                         "max": float(late.max() * 1e3) if n else 0.0},
-        "compute_us": {"median": float(np.median(compute) * 1e6) if n else 0.0,
-                       "p99": float(np.percentile(compute, 99) * 1e6) if n else 0.0},
+        # None when the run did not record timing (simulated runs, for reproducibility).
+        "compute_us": {"median": float(np.median(compute) * 1e6),
+                       "p99": float(np.percentile(compute, 99) * 1e6)} if n and compute.any() else None,
     }

@@ -234,13 +234,19 @@ class ServoLoop:
     passivity : bool
         Run the passivity observer/controller (:mod:`palpation.passivity`; default True),
         its damping capped at the device's ``damping_n_s_per_m``.
+    record_timing : bool or None
+        Record each tick's wall-clock computation time in the trace's ``compute_s`` column.
+        ``None`` (default): only when :meth:`run` paces on a real-time clock, so that a
+        simulated run's trace is reproducible bit for bit (``compute_s`` is 0 there).
     """
 
     def __init__(self, device: HapticDevice, surface: Surface, render_params: RenderParams | None = None,
                  scene: Scene | None = None, safety_params: SafetyParams | None = None,
                  recorder: TraceRecorder | None = None, period_s: float | None = None,
-                 passivity: bool = True):
+                 passivity: bool = True, record_timing: bool | None = None):
         self.device = device
+        self.record_timing = record_timing
+        self._timing = True if record_timing is None else bool(record_timing)
         self.surface = surface
         self.render_params = render_params or RenderParams()
         check_params(self.render_params, device.info, period_s)
@@ -355,7 +361,7 @@ class ServoLoop:
                 1.0 if proxy.sticking else 0.0,
                 1.0 if safety.engaged else 0.0,
                 safety.scale,
-                compute,
+                compute if self._timing else 0.0,
                 self.passivity.created_j if self.passivity is not None else 0.0,
                 self.passivity.damping_n_s_per_m if self.passivity is not None else 0.0,
             ))
@@ -384,6 +390,7 @@ class ServoLoop:
         clock = clock or SimulatedClock(self.period_s)
         result = ServoResult(realtime=bool(clock.realtime))
         self._stop = False
+        self._timing = bool(clock.realtime) if self.record_timing is None else bool(self.record_timing)
         context = realtime_context(fifo=fifo) if clock.realtime else contextlib.nullcontext({"scheduler": "simulated"})
         wall_start = time.perf_counter()
         try:

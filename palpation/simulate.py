@@ -81,12 +81,15 @@ def simulate(hf: Heightfield, stroke: str = "raster", speed_mm_s: float = 10.0, 
              seed: int = 0, duration_s: float | None = None, realtime: bool = False,
              profile: str = "sim", safety_params: SafetyParams | None = None,
              passivity: bool = True, metadata: dict | None = None,
-             clock: SimulatedClock | RealTimeClock | None = None, **options) -> Simulation:
+             clock: SimulatedClock | RealTimeClock | None = None, record_timing: bool | None = None,
+             **options) -> Simulation:
     """Place ``hf``, build its surface, stroke it with the simulated stylus, return the trace.
 
     ``profile`` names the device profile the simulated stylus takes its limits from;
     ``options`` go to :func:`devices.sim.open_sim` (e.g. ``hold_s``, ``tremor_m``);
-    ``clock`` overrides the clock ``realtime`` chooses.
+    ``clock`` overrides the clock ``realtime`` chooses; ``record_timing`` as in
+    :class:`~palpation.servo.ServoLoop` (compute times are left out of simulated traces unless
+    asked for, so that they are reproducible bit for bit).
     """
     info = load_profile(profile)
     scene = place_heightfield(hf, info, scale=scale, height_gain=height_gain)
@@ -97,7 +100,7 @@ def simulate(hf: Heightfield, stroke: str = "raster", speed_mm_s: float = 10.0, 
                              metadata={"period_s": info.period_s, "scene": scene.as_dict(), **(metadata or {})})
     with device:
         loop = ServoLoop(device, surface, render_params, scene=scene, safety_params=safety_params,
-                         recorder=recorder, passivity=passivity)
+                         recorder=recorder, passivity=passivity, record_timing=record_timing)
         if clock is None:
             clock = RealTimeClock(info.period_s) if realtime else SimulatedClock(info.period_s)
         result = loop.run(clock)

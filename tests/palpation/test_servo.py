@@ -10,7 +10,7 @@ from depth.skin_model import generate_skin
 from palpation.render import RenderParams
 from palpation.servo import RealTimeClock, ServoLoop, SimulatedClock, realtime_context
 from palpation.simulate import simulate
-from palpation.trace import COLUMNS, TraceRecorder
+from palpation.trace import TraceRecorder
 
 
 @pytest.fixture(scope="module")
@@ -21,10 +21,10 @@ def small_skin() -> Heightfield:
 def test_simulated_run_is_deterministic_bit_for_bit(small_skin):
     a = simulate(small_skin, "line", seed=1).trace
     b = simulate(small_skin, "line", seed=1).trace
-    columns = [k for k, name in enumerate(COLUMNS) if name != "compute_s"]  # wall-clock timing
-    assert np.array_equal(a.data[:, columns], b.data[:, columns])
+    assert np.array_equal(a.data, b.data)  # every column, compute_s included (0 when simulated)
+    assert not np.any(a["compute_s"])
     c = simulate(small_skin, "line", seed=2).trace
-    assert not np.array_equal(a.data[:, columns], c.data[:, columns])
+    assert not np.array_equal(a.data, c.data)
 
 
 def test_trace_is_a_closed_cycle_in_the_heightfield_frame(small_skin):
@@ -106,3 +106,12 @@ def test_simulated_clock_has_no_lateness():
     clock = SimulatedClock(1e-3)
     clock.start()
     assert [clock.wait() for _ in range(3)] == [(0.0, 0.0), (1e-3, 0.0), (2e-3, 0.0)]
+
+
+def test_sim_command_outputs_are_identical_byte_for_byte(tmp_path):
+    from palpation.cli import main
+
+    for name in ("a", "b"):
+        assert main(["--sim", "--duration-s", "1.5", "--stroke", "line", "--out", str(tmp_path / name)]) == 0
+    for output in ("trace.npz", "trace.csv", "summary.json"):
+        assert (tmp_path / "a" / output).read_bytes() == (tmp_path / "b" / output).read_bytes(), output

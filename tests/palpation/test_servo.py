@@ -112,6 +112,6 @@ def test_sim_command_outputs_are_identical_byte_for_byte(tmp_path):
     from palpation.cli import main
 
     for name in ("a", "b"):
-        assert main(["--sim", "--duration-s", "1.5", "--stroke", "line", "--out", str(tmp_path / name)]) == 0
+        assert main(["--sim", "--duration-s", "2.5", "--stroke", "line", "--out", str(tmp_path / name)]) == 0
     for output in ("trace.npz", "trace.csv", "summary.json"):
         assert (tmp_path / "a" / output).read_bytes() == (tmp_path / "b" / output).read_bytes(), output

@@ -1,0 +1,171 @@
+"""Synthetic raw lenslet images: a known light field rendered through a hexagonal lenslet array.
+
+Used to test :mod:`depth.decode` and :mod:`depth.lenslet_grid` against the truth, and by the
+decode benchmark.  The model is the decoder's, stated forward:
+
+* Lenslet centres on the lattice of a :class:`~depth.lenslet_grid.LensletGrid` (rotation,
+  non-integer pitch, sub-pixel offset, odd rows shifted half a pitch).
+* A sensor pixel at offset ``d`` (px) from its nearest lenslet's centre sees angular sample
+  ``(u, v) = (uc + d.n / step, vc + d.r / step)``, ``r`` the unit vector along the rows, ``n``
+  the normal pointing down, ``step`` the sensor distance between neighbouring views (px).
+* Lenslet (i, j), at row coordinate ``x_row = j + (i mod 2) / 2`` pitches, images source pixel
+  ``(y, x) = (yc + i, xc + x_row * pitch / row_spacing)`` of the views, ``(yc, xc)`` being the
+  source's centre pixel: one source pixel per lenslet row vertically, square pixels.
+* The white image is a lenslet disc (radius ``disc_radius`` pitches, soft edge, quadratic
+  falloff inside) times a global cos^4-like vignetting, times the colour filters' gains; the
+  raw is that white image times the source radiance (linear, bilinear in the four coordinates),
+  in counts ``black + (white_level - black) * value``, optionally with Gaussian noise from a
+  seed, on the chosen Bayer mosaic.
+
+Deterministic: the same arguments give the same arrays, bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from depth.lenslet_grid import LensletGrid
+
+__all__ = ["SynthCamera", "SyntheticRaw", "synthesise_raw", "textured_lightfield", "BAYER_PHASES"]
+
+#: Bayer pattern -> channel index (0 R, 1 G, 2 B) of the 2x2 phases (0,0), (0,1), (1,0), (1,1).
+BAYER_PHASES = {"RGGB": (0, 1, 1, 2), "BGGR": (2, 1, 1, 0), "GRBG": (1, 0, 2, 1), "GBRG": (1, 2, 0, 1)}
+
+
+@dataclass(frozen=True)
+class SynthCamera:
+    """The synthetic camera (pixels and radians; defaults close to a first-generation Lytro)."""
+
+    height: int = 3280
+    width: int = 3280
+    pitch_px: float = 10.38
+    rotation_rad: float = 2.3e-3
+    offset_xy: tuple[float, float] = (0.31, -0.27)  # of the centre lenslet from the sensor centre, px
+    row_ratio: float = math.sqrt(3.0) / 2.0        # row spacing / pitch
+    angular_step_px: float | None = None           # default pitch / ceil(pitch)
+    disc_radius: float = 0.5                        # lenslet image radius, pitches
+    vignetting: float = 0.35                        # brightness lost at the sensor corners
+    bayer: str = "BGGR"
+    black: int = 168
+    white_level: int = 4095
+    colour_gain: tuple[float, float, float] = (0.62, 1.0, 0.55)
+    noise: float = 0.0                              # Gaussian noise, fraction of full scale
+    seed: int = 0
+
+    @property
+    def step_px(self) -> float:
+        return self.angular_step_px or self.pitch_px / math.ceil(self.pitch_px)
+
+    def grid(self) -> LensletGrid:
+        """The true lenslet lattice."""
+        c, s = math.cos(self.rotation_rad), math.sin(self.rotation_rad)
+        p, q = self.pitch_px, self.pitch_px * self.row_ratio
+        a = (p * c, p * s)
+        b = (0.5 * p * c - q * s, 0.5 * p * s + q * c)
+        origin = ((self.width - 1) / 2.0 + self.offset_xy[0], (self.height - 1) / 2.0 + self.offset_xy[1])
+        return LensletGrid(origin_xy=origin, step_col_xy=a, step_row_xy=b,
+                           image_shape=(self.height, self.width))
+
+
+@dataclass
+class SyntheticRaw:
+    """A synthesised picture: raw and white Bayer counts (uint16), the truth grid and camera."""
+
+    raw: np.ndarray
+    white: np.ndarray
+    grid: LensletGrid
+    camera: SynthCamera
+    source_centre: tuple[float, float]  # (yc, xc): source pixel imaged by lenslet (0, 0)
+
+
+def textured_lightfield(n_views: int = 9, height: int = 96, width: int = 96, disparity: float = 0.3,
+                        seed: int = 0) -> np.ndarray:
+    """A smooth random colour texture on a fronto-parallel plane of constant ``disparity`` (px):
+    views (n, n, H, W, 3) float32 in [0.05, 0.95], band-limited so that interpolation is accurate."""
+    from scipy import ndimage
+
+    rng = np.random.default_rng(seed)
+    pad = int(math.ceil(abs(disparity) * n_views)) + 4
+    base = rng.random((height + 2 * pad, width + 2 * pad, 3))
+    base = ndimage.gaussian_filter(base, sigma=(2.5, 2.5, 0))
+    base = (base - base.min()) / (base.max() - base.min()) * 0.9 + 0.05
+    c = (n_views - 1) / 2.0
+    yy, xx = np.mgrid[0:height, 0:width].astype(np.float64)
+    views = np.empty((n_views, n_views, height, width, 3), np.float32)
+    for u in range(n_views):
+        for v in range(n_views):
+            # centre-view point (y, x) appears in view (u, v) at (y - d (u - c), x - d (v - c))
+            sy, sx = yy + pad + disparity * (u - c), xx + pad + disparity * (v - c)
+            for ch in range(3):
+                views[u, v, ..., ch] = ndimage.map_coordinates(base[..., ch], [sy, sx], order=3, mode="nearest")
+    return np.clip(views, 0.0, 1.0)
+
+
+def synthesise_raw(views: np.ndarray, camera: SynthCamera = SynthCamera(), strip_rows: int = 256) -> SyntheticRaw:
+    """Render ``views`` (U, V, H, W, 3) in [0, 1] through ``camera``'s lenslet array.
+
+    Returns raw and white images as uint16 counts on the camera's Bayer mosaic.  Pixels are
+    computed in strips of ``strip_rows`` sensor rows to bound memory on a full-size sensor.
+    """
+    from scipy import ndimage
+
+    views = np.asarray(views, dtype=np.float32)
+    if views.ndim != 5 or views.shape[-1] != 3:
+        raise ValueError(f"synthesise_raw: views must be (U, V, H, W, 3), got {views.shape}")
+    if camera.bayer not in BAYER_PHASES:
+        raise ValueError(f"synthesise_raw: bayer must be one of {sorted(BAYER_PHASES)}, got {camera.bayer!r}")
+    n_u, n_v, h, w, _ = views.shape
+    grid = camera.grid()
+    uc, vc = (n_u - 1) / 2.0, (n_v - 1) / 2.0
+    yc, xc = (h - 1) / 2.0, (w - 1) / 2.0
+    ax, ay = grid.step_col_xy
+    pitch = grid.pitch_px
+    rx, ry = ax / pitch, ay / pitch
+    nx, ny = -ry, rx
+    step = camera.step_px
+    stretch = pitch / grid.row_spacing_px
+    phases = BAYER_PHASES[camera.bayer]
+    gains = np.asarray(camera.colour_gain, np.float64)
+    scale = camera.white_level - camera.black
+    rng = np.random.default_rng(camera.seed)
+    raw = np.empty((camera.height, camera.width), np.uint16)
+    white = np.empty_like(raw)
+    half_diag = math.hypot(camera.width, camera.height) / 2.0
+    radius = camera.disc_radius * pitch
+    channels = [np.ascontiguousarray(views[..., c]) for c in range(3)]
+    xs = np.arange(camera.width, dtype=np.float64)
+    for top in range(0, camera.height, strip_rows):
+        rows = np.arange(top, min(top + strip_rows, camera.height), dtype=np.float64)
+        py, px = np.meshgrid(rows, xs, indexing="ij")
+        li, lj = grid.nearest(px, py)
+        cx, cy = grid.centres(li, lj)
+        dx, dy = px - cx, py - cy
+        rho = np.hypot(dx, dy)
+        disc = np.clip((radius - rho) / 1.0 + 0.5, 0.0, 1.0) * (1.0 - 0.25 * (rho / radius) ** 2)
+        r_sensor = np.hypot(px - (camera.width - 1) / 2.0, py - (camera.height - 1) / 2.0) / half_diag
+        vig = 1.0 - camera.vignetting * r_sensor ** 4
+        profile = disc * vig
+        u = uc + (dx * nx + dy * ny) / step
+        v = vc + (dx * rx + dy * ry) / step
+        x_row = lj + np.mod(li, 2) / 2.0
+        sy = yc + li
+        sx = xc + x_row * stretch
+        phase = (np.mod(py.astype(np.int64), 2) * 2 + np.mod(px.astype(np.int64), 2))
+        chan = np.choose(phase, phases)
+        radiance = np.zeros_like(profile)
+        for c in range(3):
+            sel = chan == c
+            if np.any(sel):
+                radiance[sel] = ndimage.map_coordinates(
+                    channels[c], [u[sel], v[sel], sy[sel], sx[sel]], order=1, mode="nearest")
+        white_value = profile * gains[chan]
+        raw_value = white_value * radiance
+        if camera.noise > 0:
+            raw_value = raw_value + rng.normal(0.0, camera.noise, raw_value.shape)
+        sl = slice(int(rows[0]), int(rows[-1]) + 1)
+        white[sl] = np.clip(np.rint(camera.black + scale * white_value), 0, camera.white_level)
+        raw[sl] = np.clip(np.rint(camera.black + scale * raw_value), 0, camera.white_level)
+    return SyntheticRaw(raw=raw, white=white, grid=grid, camera=camera, source_centre=(yc, xc))

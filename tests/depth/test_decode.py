@@ -1,0 +1,146 @@
+"""depth.lenslet_grid + depth.decode against the raw lenslet synthesiser (known truth)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from depth import lenslet_grid
+from depth.decode import DecodeError, DecodeOptions, decode_lenslet
+from depth.lenslet_grid import GridFitError, LensletGrid, fit_lenslet_grid, lenslet_grid_for
+from depth.lenslet_synth import SynthCamera, synthesise_raw, textured_lightfield
+
+
+@pytest.fixture(scope="module")
+def source_views() -> np.ndarray:
+    return textured_lightfield(9, 80, 90, disparity=0.3, seed=3)
+
+
+@pytest.fixture(scope="module")
+def synthetic(source_views):
+    camera = SynthCamera(height=640, width=720, pitch_px=10.38, rotation_rad=2.3e-3,
+                         offset_xy=(0.31, -0.27), noise=0.002, seed=5)
+    return synthesise_raw(source_views, camera)
+
+
+def _grid_error(fitted: LensletGrid, truth: LensletGrid) -> float:
+    """Largest distance (px) between true lenslet centres on the sensor and the fitted ones."""
+    h, w = truth.image_shape
+    ii, jj = np.meshgrid(np.arange(-60, 61), np.arange(-60, 61), indexing="ij")
+    tx, ty = truth.centres(ii, jj)
+    inside = (tx > 0) & (tx < w - 1) & (ty > 0) & (ty < h - 1)
+    fi, fj = fitted.nearest(tx[inside], ty[inside])
+    fx, fy = fitted.centres(fi, fj)
+    return float(np.max(np.hypot(fx - tx[inside], fy - ty[inside])))
+
+
+def test_synthesiser_is_deterministic(source_views):
+    camera = SynthCamera(height=200, width=220, noise=0.01, seed=9)
+    a, b = synthesise_raw(source_views, camera), synthesise_raw(source_views, camera)
+    assert np.array_equal(a.raw, b.raw) and np.array_equal(a.white, b.white)
+
+
+@pytest.mark.parametrize("camera", [
+    SynthCamera(height=640, width=720, pitch_px=10.38, rotation_rad=2.3e-3, offset_xy=(0.31, -0.27),
+                noise=0.002, seed=5),
+    SynthCamera(height=600, width=600, pitch_px=9.71, rotation_rad=-8.6e-4, offset_xy=(-0.44, 0.12),
+                bayer="GRBG", noise=0.002, seed=6),
+], ids=["f01-like", "rotated-other-pitch"])
+def test_grid_recovered_within_five_hundredths_of_a_pixel(source_views, camera):
+    synthetic = synthesise_raw(source_views, camera)
+    grid = fit_lenslet_grid(synthetic.white)
+    assert grid.pitch_px == pytest.approx(camera.pitch_px, abs=0.01)
+    assert grid.rotation_rad == pytest.approx(camera.rotation_rad, abs=2e-4)
+    assert grid.row_spacing_px == pytest.approx(camera.pitch_px * math.sqrt(3) / 2, abs=0.01)
+    assert _grid_error(grid, synthetic.grid) < 0.05
+
+
+def test_grid_cache_in_memory_and_on_disk(synthetic, tmp_path, monkeypatch):
+    first = lenslet_grid_for(synthetic.white, cache_dir=tmp_path)
+    assert len(list(tmp_path.glob("lenslet-grid-*.json"))) == 1
+    lenslet_grid._MEMORY_CACHE.clear()
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("refitted although cached")
+
+    monkeypatch.setattr(lenslet_grid, "fit_lenslet_grid", refuse)
+    assert lenslet_grid_for(synthetic.white, cache_dir=tmp_path) == first  # from disk
+    assert lenslet_grid_for(synthetic.white) is lenslet_grid_for(synthetic.white)  # from memory
+
+
+def _psnr_table(lf, synthetic, source_views) -> np.ndarray:
+    meta = lf.metadata["decode"]
+    n_views = lf.views.shape[0]
+    h, w = lf.views.shape[2:4]
+    yc, xc = synthetic.source_centre
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    sy = yc + meta["lenslet_row0"] + yy
+    sx = xc + meta["row_coord0"] / meta["row_ratio"] + xx
+    inside = (sy >= 3) & (sy <= source_views.shape[2] - 4) & (sx >= 3) & (sx <= source_views.shape[3] - 4)
+    assert inside.sum() > 0.6 * inside.size
+    table = np.zeros((n_views, n_views))
+    c, cs = n_views // 2, source_views.shape[0] // 2
+    for u in range(n_views):
+        for v in range(n_views):
+            src = source_views[u - c + cs, v - c + cs]
+            ref = np.stack([ndimage.map_coordinates(src[..., k], [sy, sx], order=1) for k in range(3)], -1)
+            mse = float(np.mean((lf.views[u, v][inside] - ref[inside]) ** 2))
+            table[u, v] = 10 * math.log10(1.0 / mse)
+    return table
+
+
+def test_decoded_views_match_source_views(synthetic, source_views, record_property):
+    camera = synthetic.camera
+    lf = decode_lenslet(synthetic.raw, synthetic.white, bayer=camera.bayer, black=camera.black,
+                        white_level=camera.white_level)
+    assert lf.views.shape[:2] == (9, 9)
+    assert lf.metadata["decode"]["pitch_px"] == pytest.approx(camera.pitch_px, abs=0.01)
+    psnr = _psnr_table(lf, synthetic, source_views)
+    record_property("psnr_db", psnr.round(1).tolist())
+    print("decoded-vs-source PSNR (dB):\n", psnr.round(1))
+    inner = psnr[2:7, 2:7]
+    assert inner.min() > 45.0, psnr.round(1)      # views well inside the lenslet disc
+    assert psnr.min() > 24.0, psnr.round(1)       # the square's corners reach the disc's edge
+    # validity: the corners of the square of views are weaker than the centre
+    valid = lf.validity.mean(axis=(2, 3))
+    assert valid[4, 4] > 0.9 and valid[0, 0] < 0.6 * valid[4, 4]
+
+
+@pytest.mark.parametrize("bayer", ["RGGB", "BGGR", "GRBG", "GBRG"])
+def test_colour_survives_each_bayer_pattern(bayer):
+    colour = np.array([0.8, 0.45, 0.2], np.float32)
+    views = np.broadcast_to(colour, (9, 9, 40, 40, 3)).copy()
+    camera = SynthCamera(height=300, width=300, bayer=bayer)
+    synthetic = synthesise_raw(views, camera)
+    lf = decode_lenslet(synthetic.raw, synthetic.white, bayer=bayer, black=camera.black,
+                        white_level=camera.white_level, options=DecodeOptions(n_views=5))
+    np.testing.assert_allclose(lf.centre_view[4:-4, 4:-4].mean(axis=(0, 1)), colour, atol=0.01)
+
+
+def test_forced_view_count_and_bad_options(synthetic):
+    camera = synthetic.camera
+    lf = decode_lenslet(synthetic.raw, synthetic.white, bayer=camera.bayer, black=camera.black,
+                        white_level=camera.white_level, options=DecodeOptions(n_views=7))
+    assert lf.views.shape[:2] == (7, 7)
+    with pytest.raises(DecodeError, match="exceeds"):
+        decode_lenslet(synthetic.raw, synthetic.white, black=camera.black, white_level=camera.white_level,
+                       options=DecodeOptions(n_views=13))
+    with pytest.raises(DecodeError, match="odd"):
+        decode_lenslet(synthetic.raw, synthetic.white, options=DecodeOptions(n_views=8))
+    with pytest.raises(DecodeError, match="bayer"):
+        decode_lenslet(synthetic.raw, synthetic.white, bayer="RGBG")
+
+
+def test_white_image_of_another_size_is_refused(synthetic):
+    with pytest.raises(DecodeError, match="another camera"):
+        decode_lenslet(synthetic.raw, synthetic.white[:-2])
+
+
+def test_white_image_without_lenslets_is_refused(rng):
+    with pytest.raises(GridFitError):
+        fit_lenslet_grid(np.zeros((300, 300), np.uint16))
+    with pytest.raises(GridFitError):
+        fit_lenslet_grid(rng.integers(0, 4096, (300, 300)).astype(np.uint16))

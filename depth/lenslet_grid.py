@@ -286,6 +286,8 @@ def fit_lenslet_grid(white: np.ndarray, pitch_hint: float | None = None,
     residual = 0.0
     for radius in (12 * pitch, 48 * pitch, np.inf, np.inf):
         basis = np.stack([a, b], axis=1)
+        if abs(float(np.linalg.det(basis))) < 1.0:
+            raise GridFitError("lattice vectors became parallel: the white image shows no lenslet grid")
         idx = np.rint(np.linalg.solve(basis, (peaks - origin).T).T)
         use = inliers & (dist <= radius)
         if use.sum() < 20:

@@ -29,7 +29,8 @@ import numpy as np
 
 from depth.lenslet_grid import LensletGrid
 
-__all__ = ["SynthCamera", "SyntheticRaw", "synthesise_raw", "textured_lightfield", "BAYER_PHASES"]
+__all__ = ["SynthCamera", "SyntheticRaw", "synthesise_raw", "textured_lightfield", "lytro_metadata",
+           "synthetic_lfp", "write_white_folder", "BAYER_PHASES"]
 
 #: Bayer pattern -> channel index (0 R, 1 G, 2 B) of the 2x2 phases (0,0), (0,1), (1,0), (1,1).
 BAYER_PHASES = {"RGGB": (0, 1, 1, 2), "BGGR": (2, 1, 1, 0), "GRBG": (1, 0, 2, 1), "GBRG": (1, 2, 0, 1)}
@@ -169,3 +170,67 @@ def synthesise_raw(views: np.ndarray, camera: SynthCamera = SynthCamera(), strip
         white[sl] = np.clip(np.rint(camera.black + scale * white_value), 0, camera.white_level)
         raw[sl] = np.clip(np.rint(camera.black + scale * raw_value), 0, camera.white_level)
     return SyntheticRaw(raw=raw, white=white, grid=grid, camera=camera, source_centre=(yc, xc))
+
+
+def lytro_metadata(camera: SynthCamera, zoom_step: int = 1041, focus_step: int = 489,
+                   bits: int = 12) -> dict:
+    """Picture metadata in the layout of a first-generation Lytro (``bits=10``: an Illum's)."""
+    upper_left = {"RGGB": "r", "BGGR": "b", "GRBG": "gr", "GBRG": "gb"}[camera.bayer]
+    levels = {c: camera.black for c in ("r", "gr", "gb", "b")}
+    return {
+        "image": {
+            "width": camera.width, "height": camera.height, "orientation": 1, "representation": "rawPacked",
+            "rawDetails": {
+                "pixelPacking": {"endianness": "big" if bits == 12 else "little", "bitsPerPixel": bits},
+                "pixelFormat": {"rightShift": 0, "black": levels,
+                                "white": {c: camera.white_level for c in ("r", "gr", "gb", "b")}},
+                "mosaic": {"tile": "r,gr:gb,b", "upperLeftPixel": upper_left},
+            },
+        },
+        "devices": {
+            "sensor": {"pixelPitch": 1.4e-6, "bitsPerPixel": bits},
+            "mla": {"tiling": "hexUniformRowMajor", "lensPitch": 1.4e-6 * camera.pitch_px,
+                    "rotation": camera.rotation_rad, "scaleFactor": {"x": 1.0, "y": 1.0},
+                    "sensorOffset": {"x": camera.offset_xy[0] * 1.4e-6, "y": camera.offset_xy[1] * 1.4e-6, "z": 2.5e-5}},
+            "lens": {"zoomStep": zoom_step, "focusStep": focus_step, "focalLength": 6.45e-3, "fNumber": 2.0},
+        },
+        "camera": {"make": "Lytro, Inc.", "model": "F01" if bits == 12 else "ILLUM"},
+    }
+
+
+def synthetic_lfp(synthetic: SyntheticRaw, serial: str = "SYN0000001", zoom_step: int = 1041,
+                  focus_step: int = 489, layout: str = "frames", embed_white: bool = False) -> bytes:
+    """The bytes of an ``.lfp`` holding ``synthetic.raw`` (12-bit F01 packing; with
+    ``embed_white`` an Illum-style 10-bit ``.lfr`` with the white image as ``modulationDataRef``;
+    the camera's levels must then fit in 10 bits)."""
+    from depth.lfp import build_lfp, pack_10bit, pack_12bit
+
+    bits = 10 if embed_white else 12
+    pack = pack_10bit if embed_white else pack_12bit
+    metadata = lytro_metadata(synthetic.camera, zoom_step, focus_step, bits)
+    private = {"camera": {"serialNumber": serial}}
+    extra = {"modulationDataRef": pack(synthetic.white)} if embed_white else None
+    return build_lfp(metadata, pack(synthetic.raw), private, extra=extra, layout=layout)
+
+
+def write_white_folder(folder, entries: list[tuple[np.ndarray, str, int, int]]) -> list:
+    """Write ``MOD_%04d.RAW``/``.TXT`` pairs for (white counts, serial, zoom step, focus step)."""
+    import json
+    from pathlib import Path
+
+    from depth.fileio import atomic_save_bytes, atomic_write
+    from depth.lfp import pack_12bit
+
+    folder = Path(folder)
+    paths = []
+    for k, (white, serial, zoom, focus) in enumerate(entries):
+        raw_path = folder / f"MOD_{k:04d}.RAW"
+        atomic_save_bytes(raw_path, pack_12bit(white))
+        meta = {"master": {"picture": {"frameArray": [{"frame": {
+            "metadata": {"image": {"width": int(white.shape[1]), "height": int(white.shape[0])},
+                         "devices": {"lens": {"zoomStep": zoom, "focusStep": focus}}},
+            "privateMetadata": {"camera": {"serialNumber": serial}}}}]}}}
+        with atomic_write(raw_path.with_suffix(".TXT"), "w") as fh:
+            json.dump(meta, fh, indent=1)
+        paths.append(raw_path)
+    return paths

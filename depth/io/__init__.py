@@ -44,6 +44,8 @@ FORMATS: dict[str, str] = {
     "subaperture": "depth.io.subaperture:read_subaperture_folder",
     "npz": "depth.io:_read_npz",
     "eslf": "depth.io.eslf:read_eslf",
+    "lfp": "depth.io.lytro:read_lfp",
+    "raw": "depth.io.raw:read_raw_lenslet",
 }
 
 LFP_MAGIC = b"\x89LFP\r\n\x1a\n"

@@ -230,3 +230,23 @@ def test_real_lytro_subaperture_folders(shared_data):
     assert board.views.shape == (7, 7, 328, 328, 3) and board.metadata["index_base"] == 1
     scene = read_lightfield(shared_data / "lytro" / "scene_2067_9x9")
     assert scene.views.shape[:2] == (9, 9) and scene.metadata["view_prefix"] == "2067"
+
+
+def test_raw_lenslet_and_white_image_files(tmp_path):
+    from depth.lenslet_synth import SynthCamera, synthesise_raw, textured_lightfield
+
+    synthetic = synthesise_raw(textured_lightfield(9, 40, 40, seed=2), SynthCamera(height=300, width=300))
+    raw_path, white_path = tmp_path / "raw.png", tmp_path / "white.tif"
+    assert cv2.imwrite(str(raw_path), synthetic.raw) and cv2.imwrite(str(white_path), synthetic.white)
+    assert detect_format(raw_path, white_image=white_path) == "raw"
+    lf = read_lightfield(raw_path, white_image=white_path, black=168, n_views=5)
+    assert lf.metadata["format"] == "raw" and lf.views.shape[:2] == (5, 5)
+    assert cv2.imwrite(str(white_path), synthetic.white[:-4])
+    with pytest.raises(LightFieldFormatError, match="white.tif.*another camera"):
+        read_lightfield(raw_path, white_image=white_path)
+    rgb_path = tmp_path / "rgb.png"
+    assert cv2.imwrite(str(rgb_path), np.dstack([synthetic.raw] * 3))
+    with pytest.raises(LightFieldFormatError, match="rgb.png.*single-channel"):
+        read_lightfield(rgb_path, white_image=raw_path)
+    with pytest.raises(LightFieldFormatError, match="unknown decode option"):
+        read_lightfield(raw_path, white_image=raw_path, n_vews=5)

@@ -183,6 +183,8 @@ def estimate_pitch_rotation(grey: np.ndarray, crop: int = 1024) -> tuple[float, 
     power[radius > 0.5] = 0.0
     # the strongest ring: peaks within 10 % of the strongest radius, then the most vertical one
     k = np.unravel_index(np.argmax(power), power.shape)
+    if not np.isfinite(power[k]) or power[k] <= 0.0:
+        raise GridFitError("white image shows no periodic lenslet pattern (flat or empty)")
     r0 = radius[k]
     ring = (np.abs(radius - r0) < 0.1 * r0) & (power > 0.2 * power[k])
     ys, xs = np.nonzero(ring)
@@ -193,6 +195,8 @@ def estimate_pitch_rotation(grey: np.ndarray, crop: int = 1024) -> tuple[float, 
     py, px = ys[pick], xs[pick]
     sl = (slice(py - 2, py + 3), slice(px - 2, px + 3))
     weights = power[sl]
+    if not weights.sum() > 0.0:
+        raise GridFitError("white image shows no periodic lenslet pattern")
     kx = float((fx[sl] * weights).sum() / weights.sum())
     ky = float((fy[sl] * weights).sum() / weights.sum())
     if ky < 0:

@@ -15,6 +15,7 @@ from typing import Sequence
 
 #: command name -> (module under palpation.commands, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
+    "calibrate": ("calibrate", "field-curvature calibration (Eq. 4) from a checkerboard light field"),
 }
 
 RUN_MODULE = "run"

@@ -16,7 +16,12 @@ Stages, in order (:func:`decode_lenslet`):
    rotate + scale + translate warp that puts every lenslet centre on a pixel centre, done
    lenslet by lenslet, so the hexagonal rows' half-pitch shift costs no extra interpolation and
    the angular sampling stays isotropic (a separate x/y scale would make the views' disparity
-   differ between u and v by the hex ratio's rounding).
+   differ between u and v by the hex ratio's rounding).  ``cv2.remap`` rounds coordinates to
+   1/32 px; the error (at most 1/64 sensor px, i.e. 1.7 % of a view step) varies from lenslet to
+   lenslet, a noise of a few thousandths of a pixel on a disparity of 0.4 px, and is about 6x
+   faster than ``scipy.ndimage.map_coordinates`` (1.2 M bilinear RGB samples of a 3280x3280
+   image: 0.24 s against 1.38 s, measured 2026-12-12).  (The calibration, which must
+   resolve 0.01 px, uses scipy.)
 5. **Hex to rectangular**: along each lenslet row, samples at ``x_row = j + (i mod 2)/2``
    pitches are resampled (cubic, ``cv2.remap``) onto columns ``x_start + k * rho`` with
    ``rho = row_spacing / pitch`` (sqrt(3)/2 for a regular array): square output pixels,

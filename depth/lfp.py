@@ -273,11 +273,17 @@ def unpack_12bit(data: bytes, height: int, width: int, what: str = "raw image") 
     return out.reshape(height, width)
 
 
+def _groups(image: np.ndarray, per_group: int, bits: int) -> np.ndarray:
+    """Pixels as uint16 rows of ``per_group``, refusing values that need more than ``bits``."""
+    p = np.asarray(image, np.uint16).reshape(-1, per_group)
+    if p.size and int(p.max()) >= 1 << bits:
+        raise ValueError(f"pack_{bits}bit: values above {(1 << bits) - 1}")
+    return p
+
+
 def pack_12bit(image: np.ndarray) -> bytes:
     """Inverse of :func:`unpack_12bit` (values must fit in 12 bits)."""
-    p = np.asarray(image, np.uint16).reshape(-1, 2)
-    if p.size and int(p.max()) > 4095:
-        raise ValueError("pack_12bit: values above 4095")
+    p = _groups(image, 2, 12)
     out = np.empty((p.shape[0], 3), np.uint8)
     out[:, 0] = p[:, 0] >> 4
     out[:, 1] = ((p[:, 0] & 0x0F) << 4) | (p[:, 1] >> 8)
@@ -297,9 +303,7 @@ def unpack_10bit(data: bytes, height: int, width: int, what: str = "raw image") 
 
 def pack_10bit(image: np.ndarray) -> bytes:
     """Inverse of :func:`unpack_10bit` (values must fit in 10 bits)."""
-    p = np.asarray(image, np.uint16).reshape(-1, 4)
-    if p.size and int(p.max()) > 1023:
-        raise ValueError("pack_10bit: values above 1023")
+    p = _groups(image, 4, 10)
     out = np.empty((p.shape[0], 5), np.uint8)
     out[:, :4] = p >> 2
     out[:, 4] = (p[:, 0] & 3) | ((p[:, 1] & 3) << 2) | ((p[:, 2] & 3) << 4) | ((p[:, 3] & 3) << 6)
@@ -342,9 +346,12 @@ def _level(value: Any, what: str) -> float:
 class LytroRawInfo:
     """What the decoder needs from a raw picture's metadata (SI units).
 
-    ``black``/``white`` are the sensor levels in raw counts; ``bayer`` an OpenCV-style pattern
-    name (``"BGGR"``...); ``lens_pitch_px`` the lenslet pitch in sensor pixels when known;
-    ``mla_rotation_rad``, ``zoom_step``, ``focus_step``, ``serial`` as recorded (None if absent).
+    ``black``/``white`` are the sensor levels in raw counts; ``bayer`` the sensor's 2x2 pattern
+    (``"BGGR"``...); ``lens_pitch_px`` the lenslet pitch in sensor pixels when known;
+    ``mla_rotation_rad``, ``mla_offset_m`` (``devices.mla.sensorOffset`` x, y), ``zoom_step``,
+    ``focus_step``, ``serial`` as recorded (None if absent).  The decoder measures pitch,
+    rotation and offset on the white image itself; these are kept in the light field's metadata
+    for comparison.
     """
 
     width: int
@@ -357,6 +364,7 @@ class LytroRawInfo:
     pixel_pitch_m: float | None = None
     lens_pitch_m: float | None = None
     mla_rotation_rad: float | None = None
+    mla_offset_m: tuple[float, float] | None = None
     zoom_step: float | None = None
     focus_step: float | None = None
     serial: str | None = None
@@ -372,6 +380,12 @@ class LytroRawInfo:
 def _optional_number(tree: dict[str, Any], dotted: str) -> float | None:
     value = find_field(tree, dotted, None)
     return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else None
+
+
+def _offset(metadata: dict[str, Any]) -> tuple[float, float] | None:
+    x = _optional_number(metadata, "devices.mla.sensorOffset.x")
+    y = _optional_number(metadata, "devices.mla.sensorOffset.y")
+    return None if x is None or y is None else (x, y)
 
 
 def raw_info(metadata: dict[str, Any], private: dict[str, Any] | None = None,
@@ -411,6 +425,7 @@ def raw_info(metadata: dict[str, Any], private: dict[str, Any] | None = None,
         pixel_pitch_m=_optional_number(metadata, "devices.sensor.pixelPitch"),
         lens_pitch_m=_optional_number(metadata, "devices.mla.lensPitch"),
         mla_rotation_rad=_optional_number(metadata, "devices.mla.rotation"),
+        mla_offset_m=_offset(metadata),
         zoom_step=_optional_number(metadata, "devices.lens.zoomStep"),
         focus_step=_optional_number(metadata, "devices.lens.focusStep"),
         serial=None if serial is None else str(serial),

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     calibration = fit_field_curvature(slopes, degree=args.degree, reference=args.reference)
     save_calibration(calibration, args.output, extra={"source": str(args.lightfield)})
     if args.png:
-        save_curvature_png(calibration, args.png, slopes, title=f"field curvature of {args.lightfield}")
+        save_curvature_png(calibration, args.png, slopes, title=f"field curvature of {Path(args.lightfield).name}")
     summary = calibration.summary()
     if args.json:
         print(json.dumps({"output": str(args.output), **summary, "stats": calibration.stats}, indent=1))

@@ -141,6 +141,7 @@ def test_bad_calibration_inputs(curved, tmp_path):
         fit_field_curvature(flat)
 
 
+@pytest.mark.slow
 @pytest.mark.shared_data
 def test_real_lytro_checkerboard_curvature(shared_data, tmp_path):
     from palpation.cli import main

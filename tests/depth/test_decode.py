@@ -144,3 +144,16 @@ def test_white_image_without_lenslets_is_refused(rng):
         fit_lenslet_grid(np.zeros((300, 300), np.uint16))
     with pytest.raises(GridFitError):
         fit_lenslet_grid(rng.integers(0, 4096, (300, 300)).astype(np.uint16))
+
+
+def test_decode_benchmark_runs_and_reports(tmp_path):
+    from depth.bench_decode import main
+
+    out = tmp_path / "bench.json"
+    assert main(["--size", "260", "--repeat", "1", "--json", str(out)]) == 0
+    import json
+
+    result = json.loads(out.read_text())
+    assert result["decode_s_best"] > 0 and result["rss_peak_mib"] > 0
+    assert result["pitch_px"] == pytest.approx(result["pitch_true_px"], abs=0.02)
+    assert result["output_shape"][:2] == [9, 9]

@@ -318,7 +318,8 @@ def decode_lenslet(raw: np.ndarray, white: np.ndarray, bayer: str = "BGGR", blac
     meta["decode"] = {
         "grid": grid.to_json(), "pitch_px": pitch, "rotation_rad": grid.rotation_rad,
         "row_spacing_px": grid.row_spacing_px, "angular_step_px": step, "views_per_lenslet": n_ang,
-        "lenslet_row0": int(i_lo), "lenslet_col0": int(j_lo), "row_coord0": float(j_lo + x_start),
+        "lenslet_row0": int(i_lo), "lenslet_col0": int(j_lo),
+        "first_row_shifted": bool(LensletGrid.row_is_shifted(i_lo)), "row_coord0": float(j_lo + x_start),
         "row_ratio": float(rho), "bayer": bayer, "black": float(black), "white_level": float(white_level),
         "clipped_fraction": clipped, "options": asdict(options),
         "mean_view_weight": mean_w[first:first + keep, first:first + keep].round(4).tolist(),

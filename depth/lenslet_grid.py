@@ -95,6 +95,11 @@ class LensletGrid:
         """2x2 matrix whose columns are the lattice vectors (m, i) -> xy."""
         return np.array([self.step_col_xy, self.step_row_xy], dtype=np.float64).T
 
+    @staticmethod
+    def row_is_shifted(i: np.ndarray) -> np.ndarray:
+        """Whether lenslet row ``i`` is one of the rows shifted +half a pitch (odd ``i``)."""
+        return np.mod(np.asarray(i), 2) == 1
+
     def centres(self, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Sensor (x, y) of lenslets at rows ``i``, columns ``j`` (broadcast)."""
         i = np.asarray(i, dtype=np.float64)

@@ -26,6 +26,7 @@ All errors are :class:`depth.io.errors.LightFieldFormatError` (a ``ValueError``)
 from __future__ import annotations
 
 import importlib
+import inspect
 import os
 from pathlib import Path
 from typing import Any
@@ -107,11 +108,11 @@ def read_lightfield(path: str | os.PathLike, format: str | None = None, **option
     module, function = FORMATS[name].split(":")
     reader = getattr(importlib.import_module(module), function)
     try:
-        lf = reader(path, **options)
+        inspect.signature(reader).bind(path, **options)
     except TypeError as exc:
-        if "argument" in str(exc):
-            raise LightFieldFormatError(f"{path}: bad option for the {name} reader ({exc})") from exc
-        raise
+        raise LightFieldFormatError(f"{path}: bad option for the {name} reader ({exc})") from exc
+    try:
+        lf = reader(path, **options)
     except LightFieldFormatError:
         raise
     except LightFieldError as exc:

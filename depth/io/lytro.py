@@ -146,6 +146,12 @@ def read_lfp(path: str | os.PathLike, white_image: str | os.PathLike | None = No
                             options=options, cache_dir=cache_dir, metadata=meta, progress=progress)
     except DecodeError as exc:
         raise LightFieldFormatError(f"{path}: {exc}") from exc
+    decode = lf.metadata["decode"]
     if info.pixel_pitch_m:
-        lf.metadata["pixel_pitch_m"] = info.pixel_pitch_m * lf.metadata["decode"]["row_spacing_px"]
+        lf.metadata["pixel_pitch_m"] = info.pixel_pitch_m * decode["row_spacing_px"]
+    if "focal_length_m" in meta and meta.get("f_number"):
+        # nominal: the lenslet image spans the exit pupil (f / N); neighbouring views are one
+        # angular step of the pitch apart (a thin-lens estimate, not a calibration)
+        lf.metadata["baseline_nominal_m"] = (meta["focal_length_m"] / meta["f_number"]
+                                             * decode["angular_step_px"] / decode["pitch_px"])
     return lf

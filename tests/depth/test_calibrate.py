@@ -156,3 +156,18 @@ def test_real_lytro_checkerboard_curvature(shared_data, tmp_path):
     assert 0.3 < summary["horizontal_delta_o_px"] < 0.5 and 0.3 < summary["vertical_delta_o_px"] < 0.5
     assert 0.02 < summary["horizontal_range_px"] < 0.3 and 0.02 < summary["vertical_range_px"] < 0.3
     assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_calibrate_command_on_a_synthetic_plane(tmp_path, capsys):
+    from depth.lightfield import save_lightfield_npz
+    from palpation.cli import main
+
+    g_h, g_v = _true_curvature()
+    path = save_lightfield_npz(_plane(g_h, g_v, shading=False), tmp_path / "board.npz", dtype="float32")
+    out = tmp_path / "cal.npz"
+    assert main(["calibrate", str(path), "-o", str(out), "--json"]) == 0
+    report = capsys.readouterr().out
+    assert '"horizontal_range_px"' in report
+    assert load_calibration(out).summary()["horizontal_range_px"] == pytest.approx(0.30, abs=0.02)
+    assert main(["calibrate", str(tmp_path / "absent"), "-o", str(out)]) == 2
+    assert "absent: no such file" in capsys.readouterr().err

@@ -213,12 +213,17 @@ def estimate_pitch_rotation(grey: np.ndarray, crop: int = 1024) -> tuple[float, 
 
 def _peaks(grey: np.ndarray, pitch: float) -> np.ndarray:
     """Sub-pixel (x, y) of the lenslet images' centres in ``grey`` (see the module docstring)."""
+    import cv2
     from scipy import ndimage
+
+    def blur(image: np.ndarray, sigma: float) -> np.ndarray:
+        return cv2.GaussianBlur(image, (0, 0), sigmaX=sigma, sigmaY=sigma, borderType=cv2.BORDER_REPLICATE)
 
     # divide out the main lens's vignetting (scales of many lenslets), whose gradient would
     # pull every centroid towards the sensor centre, then smooth the lenslet images
-    flat = grey / np.maximum(ndimage.gaussian_filter(grey, sigma=2.0 * pitch, mode="nearest"), 1e-6)
-    smooth = ndimage.gaussian_filter(flat, sigma=max(pitch / 5.0, 0.8), mode="nearest")
+    grey = grey.astype(np.float32)
+    flat = grey / np.maximum(blur(grey, 2.0 * pitch), 1e-6)
+    smooth = blur(flat, max(pitch / 5.0, 0.8))
     size = max(3, int(round(pitch * 0.6)) | 1)
     local_max = ndimage.maximum_filter(smooth, size=size, mode="nearest")
     level = float(np.percentile(smooth, 99.0))

@@ -153,7 +153,26 @@ def _shift_views(grey: np.ndarray, disparity: np.ndarray, axis: str) -> np.ndarr
     return out
 
 
-def _slope_step(grey: np.ndarray, axis: str, sigma: float, window: float) -> tuple[np.ndarray, np.ndarray]:
+def _derivative_weights(validity: np.ndarray | None, axis: str, shape: tuple[int, ...],
+                        min_validity: float) -> np.ndarray | float:
+    """Per-view, per-pixel weight of the structure-tensor terms: the smallest validity among a
+    view and its neighbours along ``axis`` (the central difference uses them), 0 below
+    ``min_validity`` (e.g. the corners of a decoded lenslet square, which see a neighbour lenslet)."""
+    if validity is None:
+        return 1.0
+    valid = np.where(validity >= min_validity, validity, 0.0).astype(np.float64)
+    ax = 1 if axis == "horizontal" else 0
+    weight = valid.copy()
+    lo = [slice(None)] * 4
+    hi = [slice(None)] * 4
+    lo[ax], hi[ax] = slice(1, None), slice(None, -1)
+    weight[tuple(lo)] = np.minimum(weight[tuple(lo)], valid[tuple(hi)])
+    weight[tuple(hi)] = np.minimum(weight[tuple(hi)], valid[tuple(lo)])
+    return weight
+
+
+def _slope_step(grey: np.ndarray, axis: str, sigma: float, window: float,
+                weight: np.ndarray | float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """One structure-tensor estimate of the EPI slope (disparity) and its energy."""
     import cv2
 
@@ -168,8 +187,8 @@ def _slope_step(grey: np.ndarray, axis: str, sigma: float, window: float) -> tup
         spatial = np.gradient(smooth, axis=2)
         angular = np.gradient(smooth, axis=0)
     # I(v, x) = f(x + d (v - vc))  =>  I_v = d I_x, pooled over views and a Gaussian window
-    num = blur((spatial * angular).sum(axis=(0, 1)), window)
-    den = blur((spatial * spatial).sum(axis=(0, 1)), window)
+    num = blur((weight * spatial * angular).sum(axis=(0, 1)), window)
+    den = blur((weight * spatial * spatial).sum(axis=(0, 1)), window)
     slope = np.divide(num, den, out=np.zeros_like(num), where=den > 1e-12)
     return slope, den
 
@@ -199,7 +218,8 @@ def _match_brightness(grey: np.ndarray, sigma: float) -> np.ndarray:
 
 
 def epi_slopes(lf: LightField, sigma: float = 1.0, window: float = 2.5, iterations: int = 3,
-               max_slope: float = 4.0, brightness_sigma: float | None = 32.0) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+               max_slope: float = 4.0, brightness_sigma: float | None = 32.0,
+               min_validity: float = 0.5) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """EPI slope (px per view, the project's disparity) per pixel in both directions.
 
     Parameters
@@ -217,6 +237,9 @@ def epi_slopes(lf: LightField, sigma: float = 1.0, window: float = 2.5, iteratio
     brightness_sigma
         Scale (px) of the per-view local contrast normalisation (gain and offset that differ
         between views); ``None`` skips it.
+    min_validity
+        With a validity map (decoded lenslet images), samples below this validity are left
+        out and the rest weighted by it.
 
     Returns
     -------
@@ -229,11 +252,12 @@ def epi_slopes(lf: LightField, sigma: float = 1.0, window: float = 2.5, iteratio
         grey = _match_brightness(grey, brightness_sigma)
     out = {}
     for axis in DIRECTIONS:
+        weights = _derivative_weights(lf.validity, axis, grey.shape, min_validity)
         slope = np.zeros(grey.shape[2:], np.float32)
         energy = np.zeros_like(slope)
         for _ in range(max(1, iterations)):
             warped = _shift_views(grey, slope, axis) if np.any(slope) else grey
-            residual, energy = _slope_step(warped, axis, sigma, window)
+            residual, energy = _slope_step(warped, axis, sigma, window, weights)
             slope = slope + np.clip(residual, -max_slope, max_slope).astype(np.float32)
         out[axis] = (slope.astype(np.float32), energy.astype(np.float32))
     return out

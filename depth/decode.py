@@ -7,21 +7,25 @@ Stages, in order (:func:`decode_lenslet`):
    (this also white-balances: the white image saw a white diffuser through the same filters).
    Pixels where the white image is below ``white_floor`` of its phase's bright level (the gaps
    between lenslet images) are set to 0 and count as invalid.
-3. **Demosaicing**: OpenCV (``cv2.cvtColor`` Bayer -> RGB, edge-aware ``EA`` by default) on
-   the devignetted mosaic, which is smooth inside each lenslet image.
+3. **Demosaicing**, lenslet-aware by default (``demosaic="lenslet"``): bilinear normalised
+   convolution that averages, for each colour, only the 3x3 neighbours on the *same* lenslet
+   image that are lit; OpenCV's ``cv2.cvtColor`` Bayer -> RGB (``"EA"`` edge-aware,
+   ``"bilinear"``) is the alternative.  Measured on the synthesiser (plane of disparity 0.3 px,
+   13x13-view source): the decoded 9x9 light field's EPI slopes are 0.292 / 0.292 px
+   (horizontal / vertical) with the lenslet-aware demosaic and 0.270 / 0.256 px with OpenCV's EA,
+   whose 3x3 footprint pulls in, near the rim of each lenslet image, the neighbouring lenslet (a
+   different spatial point seen from the opposite side of the aperture) and the dark gap; inner
+   7x7: 0.298 / 0.296 against 0.296 / 0.289.  Hence the default, at about 1.5x the decode time.
 4. **Alignment and slicing, one resampling**: for lenslet (i, j) of the fitted
    :class:`~depth.lenslet_grid.LensletGrid` and angular offsets (s, t) in ``-N..N``, the sample
    at ``centre(i, j) + s * step * n + t * step * r`` (``r`` along the rows, ``n`` their downward
-   normal, ``step = pitch / ceil(pitch)`` px) is read with ``cv2.remap``.  This is the
-   rotate + scale + translate warp that puts every lenslet centre on a pixel centre, done
+   normal, ``step = pitch / ceil(pitch)`` px) is interpolated bilinearly from the four
+   neighbouring pixels *of the same lenslet* (weights renormalised; float64 coordinates).  This
+   is the rotate + scale + translate warp that puts every lenslet centre on a pixel centre, done
    lenslet by lenslet, so the hexagonal rows' half-pitch shift costs no extra interpolation and
    the angular sampling stays isotropic (a separate x/y scale would make the views' disparity
-   differ between u and v by the hex ratio's rounding).  ``cv2.remap`` rounds coordinates to
-   1/32 px; the error (at most 1/64 sensor px, i.e. 1.7 % of a view step) varies from lenslet to
-   lenslet, a noise of a few thousandths of a pixel on a disparity of 0.4 px, and is about 6x
-   faster than ``scipy.ndimage.map_coordinates`` (1.2 M bilinear RGB samples of a 3280x3280
-   image: 0.24 s against 1.38 s, measured 2026-12-12).  (The calibration, which must
-   resolve 0.01 px, uses scipy.)
+   differ between u and v by the hex ratio's rounding).  A plain ``cv2.remap`` here halved the
+   outer views' accuracy (it mixes lenslets at the rim) and rounds coordinates to 1/32 px.
 5. **Hex to rectangular**: along each lenslet row, samples at ``x_row = j + (i mod 2)/2``
    pitches are resampled (cubic, ``cv2.remap``) onto columns ``x_start + k * rho`` with
    ``rho = row_spacing / pitch`` (sqrt(3)/2 for a regular array): square output pixels,
@@ -31,7 +35,9 @@ Stages, in order (:func:`decode_lenslet`):
    ``n_views`` forces the size.  The corners of the kept square fall outside the round lenslet
    image: their low weight is in the validity map.
 7. **Validity**: the white image sampled like the picture, relative to its bright level, in
-   [0, 1]; 0 where it was below ``white_floor``; times a soft disc of radius pitch/2 in the
+   [0, 1]; 0 where it was below ``white_floor``; times the demosaic's completeness (the share
+   of its kernel found on the lenslet: below 1 at the rim, where the colour is biased towards
+   the centre) and the share of the bilinear footprint on the lenslet; times a soft disc of radius pitch/2 in the
    angular plane, because samples farther from the centre than half a pitch (the corners of
    the square of views) may lie on a neighbouring lenslet's image, bright but wrong.
 
@@ -78,8 +84,6 @@ class DecodeOptions:
         Sensor distance between neighbouring views (px); default ``pitch / ceil(pitch)``.
     demosaic
         ``"EA"`` (OpenCV edge-aware) or ``"bilinear"``.
-    interpolation
-        ``"linear"`` or ``"cubic"`` for the alignment resampling.
     strip_rows
         Lenslet rows resampled at once (bounds the memory of the remap maps).
     """
@@ -88,8 +92,7 @@ class DecodeOptions:
     min_view_weight: float = 0.7
     white_floor: float = 0.05
     angular_step_px: float | None = None
-    demosaic: str = "EA"
-    interpolation: str = "linear"
+    demosaic: str = "lenslet"
     strip_rows: int = 48
 
     def check(self) -> None:
@@ -101,10 +104,8 @@ class DecodeOptions:
             raise DecodeError(f"white_floor must be in (0, 1), got {self.white_floor}")
         if self.angular_step_px is not None and not 0.2 <= self.angular_step_px <= 5.0:
             raise DecodeError(f"angular_step_px must be in [0.2, 5] px, got {self.angular_step_px}")
-        if self.demosaic not in ("EA", "bilinear"):
-            raise DecodeError(f"demosaic must be 'EA' or 'bilinear', got {self.demosaic!r}")
-        if self.interpolation not in ("linear", "cubic"):
-            raise DecodeError(f"interpolation must be 'linear' or 'cubic', got {self.interpolation!r}")
+        if self.demosaic not in ("lenslet", "EA", "bilinear"):
+            raise DecodeError(f"demosaic must be 'lenslet', 'EA' or 'bilinear', got {self.demosaic!r}")
         if self.strip_rows < 1:
             raise DecodeError(f"strip_rows must be positive, got {self.strip_rows}")
 
@@ -139,6 +140,53 @@ def _demosaic(ratio: np.ndarray, bayer: str, method: str) -> np.ndarray:
     return rgb.astype(np.float32) * np.float32(1.0 / 65535.0)
 
 
+#: Bayer pattern -> channel (0 R, 1 G, 2 B) of the 2x2 phases, row-major.
+_PHASE_CHANNELS = {"RGGB": ((0, 1), (1, 2)), "BGGR": ((2, 1), (1, 0)), "GRBG": ((1, 0), (2, 1)), "GBRG": ((1, 2), (0, 1))}
+_BILINEAR = np.array([[1.0, 2.0, 1.0], [2.0, 4.0, 2.0], [1.0, 2.0, 1.0]], np.float32) / 16.0
+
+
+def _demosaic_lenslet(ratio: np.ndarray, usable: np.ndarray, labels: np.ndarray,
+                      bayer: str) -> tuple[np.ndarray, np.ndarray]:
+    """Bilinear demosaicing that only averages pixels of the same lenslet image.
+
+    Normalised convolution with the bilinear Bayer kernel: for each colour, the weighted mean
+    of the 3x3 neighbours of that colour that lie on the same lenslet (``labels``) and are lit
+    (``usable``).  Inside a lenslet image this is exactly bilinear demosaicing; near its edge it
+    does not pull in the neighbouring lenslet (another spatial point, seen from the opposite
+    side of the aperture) or the dark gap.  Returns RGB and each pixel's completeness: the
+    smallest share, over the colours, of the full kernel weight that was available (1 inside a
+    lenslet image; below 1 at its rim, where the one-sided neighbours pull the colour towards
+    the lenslet centre, i.e. towards a smaller disparity; 0 where a colour had no neighbour).
+    """
+    h, w = ratio.shape
+    pad = np.pad(ratio, 1, mode="constant")
+    pad_ok = np.pad(usable, 1, mode="constant")
+    pad_lab = np.pad(labels, 1, mode="constant", constant_values=-1)
+    channels = _PHASE_CHANNELS[bayer]
+    num = np.zeros((h, w, 3), np.float32)
+    den = np.zeros((h, w, 3), np.float32)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            sl = (slice(1 + dy, 1 + dy + h), slice(1 + dx, 1 + dx + w))
+            same = (pad_lab[sl] == labels) & pad_ok[sl]
+            weight = np.where(same, _BILINEAR[dy + 1, dx + 1], 0.0).astype(np.float32)
+            contrib = weight * pad[sl]
+            for py in (0, 1):
+                for px in (0, 1):
+                    c = channels[(py + dy) % 2][(px + dx) % 2]
+                    num[py::2, px::2, c] += contrib[py::2, px::2]
+                    den[py::2, px::2, c] += weight[py::2, px::2]
+    full = np.zeros((h, w, 3), np.float32)
+    for py in (0, 1):
+        for px in (0, 1):
+            for c in range(3):  # kernel weight of colour c around this phase, all neighbours present
+                full[py::2, px::2, c] = sum(_BILINEAR[dy + 1, dx + 1] for dy in (-1, 0, 1) for dx in (-1, 0, 1)
+                                            if channels[(py + dy) % 2][(px + dx) % 2] == c)
+    completeness = np.where(usable, (den / full).min(axis=2), 0.0).astype(np.float32)
+    rgb = np.divide(num, den, out=np.zeros_like(num), where=den > 0)
+    return rgb, completeness
+
+
 def _lenslet_ranges(grid: LensletGrid, margin: float) -> tuple[int, int, int, int]:
     """Rows i_lo..i_hi and columns j_lo..j_hi of lenslets whose centres lie ``margin`` px inside."""
     h, w = grid.image_shape
@@ -161,8 +209,8 @@ def _lenslet_ranges(grid: LensletGrid, margin: float) -> tuple[int, int, int, in
 
 
 def _sample_maps(grid: LensletGrid, rows: np.ndarray, cols: np.ndarray, offsets: np.ndarray,
-                 step: float) -> tuple[np.ndarray, np.ndarray]:
-    """cv2.remap maps (len(rows) * len(cols), n_ang**2) of sample positions (see stage 4)."""
+                 step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sensor (x, y) of the samples (len(rows) * len(cols), n_ang**2) and each lenslet's label."""
     pitch = grid.pitch_px
     rx, ry = grid.step_col_xy[0] / pitch, grid.step_col_xy[1] / pitch
     nx, ny = -ry, rx
@@ -172,7 +220,37 @@ def _sample_maps(grid: LensletGrid, rows: np.ndarray, cols: np.ndarray, offsets:
     ss, tt = ss.ravel() * step, tt.ravel() * step
     map_x = cx[:, None] + ss[None, :] * nx + tt[None, :] * rx
     map_y = cy[:, None] + ss[None, :] * ny + tt[None, :] * ry
-    return map_x.astype(np.float32), map_y.astype(np.float32)
+    labels = ((ii.ravel() + 4096) * 8192 + (jj.ravel() + 4096)).astype(np.int32)
+    return map_x, map_y, labels
+
+
+def _gather_own_lenslet(images: list[np.ndarray], usable: np.ndarray, labels: np.ndarray, map_x: np.ndarray,
+                        map_y: np.ndarray, own: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+    """Bilinear samples of each image at (map_x, map_y) from the sample's own lenslet only.
+
+    The four neighbours are weighted bilinearly (float64 coordinates, exact) and kept only when
+    they are ``usable`` and carry the sample's lenslet label ``own``; the weights are then
+    renormalised.  Returns the sampled images and the kept share of the bilinear weight (1 deep
+    inside a lenslet image, less where the footprint leaves it, 0 outside)."""
+    h, w = usable.shape
+    x0 = np.clip(np.floor(map_x).astype(np.int64), 0, w - 2)
+    y0 = np.clip(np.floor(map_y).astype(np.int64), 0, h - 2)
+    fx = np.clip(map_x - x0, 0.0, 1.0).astype(np.float32)
+    fy = np.clip(map_y - y0, 0.0, 1.0).astype(np.float32)
+    sums = [np.zeros(map_x.shape + image.shape[2:], np.float32) for image in images]
+    total = np.zeros(map_x.shape, np.float32)
+    for dy in (0, 1):
+        for dx in (0, 1):
+            yy, xx = y0 + dy, x0 + dx
+            weight = (fx if dx else 1.0 - fx) * (fy if dy else 1.0 - fy)
+            weight = weight * (usable[yy, xx] & (labels[yy, xx] == own[:, None]))
+            total += weight
+            for acc, image in zip(sums, images):
+                values = image[yy, xx]
+                acc += weight[..., None] * values if values.ndim == 3 else weight * values
+    safe = np.maximum(total, 1e-12)
+    out = [acc / (safe[..., None] if acc.ndim == 3 else safe) for acc in sums]
+    return out, total
 
 
 def _choose_views(weights: np.ndarray, options: DecodeOptions) -> int:
@@ -258,8 +336,6 @@ def decode_lenslet(raw: np.ndarray, white: np.ndarray, bayer: str = "BGGR", blac
     white_n = _normalise(white, black, white_level)
     ratio, clipped = _devignette(raw_n, white_n, options.white_floor)
     del raw_n
-    rgb = _demosaic(ratio, bayer, options.demosaic)
-    del ratio
     weight_image = np.clip(grey_white(white_n), 0.0, 1.0)
     weight_image[weight_image < options.white_floor] = 0.0
     del white_n
@@ -267,14 +343,23 @@ def decode_lenslet(raw: np.ndarray, white: np.ndarray, bayer: str = "BGGR", blac
     i_lo, i_hi, j_lo, j_hi = _lenslet_ranges(grid, margin=half * step + 2.0)
     rows = np.arange(i_lo, i_hi + 1)
     cols = np.arange(j_lo, j_hi + 1)
+    labels = grid.label_image()
+    if options.demosaic == "lenslet":
+        rgb, completeness = _demosaic_lenslet(ratio, weight_image > 0, labels, bayer)
+        weight_image *= completeness
+        del completeness
+    else:
+        rgb = _demosaic(ratio, bayer, options.demosaic)
+    covered = weight_image > 0
+    del ratio
     # mean weight per view from every 4th lenslet row, to choose the kept views first
-    mx, my = _sample_maps(grid, rows[::4], cols, offsets, step)
-    mean_w = cv2.remap(weight_image, mx, my, cv2.INTER_LINEAR).mean(axis=0).reshape(n_ang, n_ang)
+    mx, my, own = _sample_maps(grid, rows[::4], cols, offsets, step)
+    (white_s,), share = _gather_own_lenslet([weight_image], covered, labels, mx, my, own)
+    mean_w = (white_s * share).mean(axis=0).reshape(n_ang, n_ang)
     keep = _choose_views(mean_w, options)
     first = (n_ang - keep) // 2
     kept = offsets[first:first + keep]
 
-    interp = cv2.INTER_CUBIC if options.interpolation == "cubic" else cv2.INTER_LINEAR
     n_i, n_j = rows.size, cols.size
     hex_views = np.empty((keep, keep, n_i, n_j, 3), np.float32)
     hex_weight = np.empty((keep, keep, n_i, n_j), np.float32)
@@ -285,12 +370,13 @@ def decode_lenslet(raw: np.ndarray, white: np.ndarray, bayer: str = "BGGR", blac
         starts = tqdm(starts, desc="decode: slicing lenslets", unit="strip", leave=False)
     for s0 in starts:
         chunk = rows[s0:s0 + options.strip_rows]
-        mx, my = _sample_maps(grid, chunk, cols, kept, step)
-        samples = cv2.remap(rgb, mx, my, interp, borderMode=cv2.BORDER_REPLICATE)
-        weights = cv2.remap(weight_image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        mx, my, own = _sample_maps(grid, chunk, cols, kept, step)
+        (samples, white_s), share = _gather_own_lenslet([rgb, weight_image], covered, labels, mx, my, own)
         samples = samples.reshape(chunk.size, n_j, keep, keep, 3)
         hex_views[:, :, s0:s0 + chunk.size] = samples.transpose(2, 3, 0, 1, 4)
-        hex_weight[:, :, s0:s0 + chunk.size] = weights.reshape(chunk.size, n_j, keep, keep).transpose(2, 3, 0, 1)
+        weights = (white_s * share).reshape(chunk.size, n_j, keep, keep)
+        hex_weight[:, :, s0:s0 + chunk.size] = weights.transpose(2, 3, 0, 1)
+    del labels, covered
     del rgb, weight_image
 
     # stage 5: hex rows -> rectangular columns of square pixels

@@ -142,6 +142,18 @@ class LensletGrid:
         # reduced basis whose angle is about 60 degrees (checked in fit_lenslet_grid)
         return best_i, best_m + np.floor_divide(best_i, 2)
 
+    def label_image(self, strip_rows: int = 256) -> np.ndarray:
+        """int32 (H, W): an id of the lenslet nearest each pixel (equal ids = same lenslet)."""
+        h, w = self.image_shape
+        labels = np.empty((h, w), np.int32)
+        xs = np.arange(w, dtype=np.float64)
+        for top in range(0, h, strip_rows):
+            rows = np.arange(top, min(top + strip_rows, h), dtype=np.float64)
+            py, px = np.meshgrid(rows, xs, indexing="ij")
+            i, j = self.nearest(px, py)
+            labels[top:top + rows.size] = ((i + 4096) * 8192 + (j + 4096)).astype(np.int32)
+        return labels
+
     def to_json(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
 

@@ -16,7 +16,9 @@ from depth.lenslet_synth import SynthCamera, synthesise_raw, textured_lightfield
 
 @pytest.fixture(scope="module")
 def source_views() -> np.ndarray:
-    return textured_lightfield(9, 80, 90, disparity=0.3, seed=3)
+    # 13 views: the lenslet disc (radius 5.5 view steps at this pitch) sees angles beyond the
+    # decoded 9x9, so the source must have them (the synthesiser clamps outside)
+    return textured_lightfield(13, 80, 90, disparity=0.3, seed=3)
 
 
 @pytest.fixture(scope="module")
@@ -101,12 +103,33 @@ def test_decoded_views_match_source_views(synthetic, source_views, record_proper
     psnr = _psnr_table(lf, synthetic, source_views)
     record_property("psnr_db", psnr.round(1).tolist())
     print("decoded-vs-source PSNR (dB):\n", psnr.round(1))
-    inner = psnr[2:7, 2:7]
+    inner = psnr[1:8, 1:8]
     assert inner.min() > 45.0, psnr.round(1)      # views well inside the lenslet disc
-    assert psnr.min() > 24.0, psnr.round(1)       # the square's corners reach the disc's edge
+    assert psnr.min() > 28.0, psnr.round(1)       # the square's corners reach the disc's edge
     # validity: the corners of the square of views are weaker than the centre
     valid = lf.validity.mean(axis=(2, 3))
-    assert valid[4, 4] > 0.9 and valid[0, 0] < 0.6 * valid[4, 4]
+    assert valid[4, 4] > 0.9 and valid[0, 0] < 0.3 * valid[4, 4]
+
+
+def test_decoded_light_field_keeps_the_source_disparity(synthetic):
+    """EPI slopes of the decoded views equal the source's 0.3 px: sign, scale and the
+    lenslet-aware demosaic (OpenCV's leaks neighbouring lenslets into the outer views)."""
+    from depth.calibrate import epi_slopes
+
+    camera = synthetic.camera
+    medians = {}
+    for demosaic in ("lenslet", "EA"):
+        lf = decode_lenslet(synthetic.raw, synthetic.white, bayer=camera.bayer, black=camera.black,
+                            white_level=camera.white_level, options=DecodeOptions(n_views=9, demosaic=demosaic))
+        for direction, (slope, energy) in epi_slopes(lf, brightness_sigma=16).items():
+            ok = energy > np.quantile(energy, 0.5)
+            ok[:6] = ok[-6:] = False
+            ok[:, :6] = ok[:, -6:] = False
+            medians[demosaic, direction] = float(np.median(slope[ok]))
+    print("decoded 9x9 EPI slopes (true 0.3 px):", {k: round(v, 4) for k, v in medians.items()})
+    for direction in ("horizontal", "vertical"):
+        assert medians["lenslet", direction] == pytest.approx(0.3, abs=0.012)
+        assert abs(medians["lenslet", direction] - 0.3) < abs(medians["EA", direction] - 0.3)
 
 
 @pytest.mark.parametrize("bayer", ["RGGB", "BGGR", "GRBG", "GBRG"])

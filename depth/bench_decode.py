@@ -2,10 +2,11 @@
 
 ``python -m depth.bench_decode [--size 3280] [--repeat 3] [--json bench_decode.json]``
 
-A 9x9-view textured light field is rendered through a synthetic F01-like lenslet array
+A 13x13-view textured light field (wider than the lenslet disc sees) is rendered through a synthetic F01-like lenslet array
 (:mod:`depth.lenslet_synth`, 3280x3280 by default); the raw and white images are handed to a
 fresh child process, which measures (1) the lenslet-grid fit on the white image, (2) the decode
-with the fitted grid (:func:`depth.decode.decode_lenslet`), best of ``--repeat``, and the
+with the fitted grid (:func:`depth.decode.decode_lenslet`): the first call (which also builds
+the per-grid lenslet label map, cached like the grid) and the best of ``--repeat``, and the
 process's peak resident memory (``ru_maxrss``) and peak traced numpy allocations
 (``tracemalloc``) during the decode.  Prints a table and saves JSON.
 """
@@ -48,10 +49,10 @@ def _reset_peak() -> bool:
         return False
 
 
-def _child(path: Path, repeat: int) -> dict:
+def _child(path: Path, repeat: int, demosaic: str) -> dict:
     import tracemalloc
 
-    from depth.decode import decode_lenslet
+    from depth.decode import DecodeOptions, decode_lenslet
     from depth.lenslet_grid import fit_lenslet_grid
 
     with np.load(path) as data:
@@ -67,7 +68,7 @@ def _child(path: Path, repeat: int) -> dict:
     for _ in range(repeat):
         t0 = time.perf_counter()
         lf = decode_lenslet(raw, white, bayer=camera["bayer"], black=camera["black"],
-                            white_level=camera["white_level"], grid=grid)
+                            white_level=camera["white_level"], grid=grid, options=DecodeOptions(demosaic=demosaic))
         times.append(time.perf_counter() - t0)
         if _ < repeat - 1:
             del lf
@@ -84,7 +85,7 @@ def _child(path: Path, repeat: int) -> dict:
             "n_peaks": grid.n_peaks}
 
 
-def run_benchmark(size: int = 3280, repeat: int = 3, seed: int = 0) -> dict:
+def run_benchmark(size: int = 3280, repeat: int = 3, seed: int = 0, demosaic: str = "lenslet") -> dict:
     """Synthesise a ``size`` x ``size`` raw, decode it in a child process, return the numbers."""
     from dataclasses import asdict
 
@@ -93,7 +94,7 @@ def run_benchmark(size: int = 3280, repeat: int = 3, seed: int = 0) -> dict:
     camera = SynthCamera(height=size, width=size, noise=0.002, seed=seed)
     rows = int(size / (camera.pitch_px * np.sqrt(3) / 2)) + 8
     t0 = time.perf_counter()
-    views = textured_lightfield(9, rows, rows, disparity=0.3, seed=seed)
+    views = textured_lightfield(13, rows, rows, disparity=0.3, seed=seed)
     synthetic = synthesise_raw(views, camera)
     synth_s = time.perf_counter() - t0
     del views
@@ -102,12 +103,13 @@ def run_benchmark(size: int = 3280, repeat: int = 3, seed: int = 0) -> dict:
         np.savez(path, raw=synthetic.raw, white=synthetic.white, camera_json=np.asarray(json.dumps(asdict(camera))))
         env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(Path(__file__).resolve().parents[1]),
                                                            os.environ.get("PYTHONPATH", "")]))
-        done = subprocess.run([sys.executable, "-m", "depth.bench_decode", "--child", str(path), "--repeat", str(repeat)],
+        done = subprocess.run([sys.executable, "-m", "depth.bench_decode", "--child", str(path), "--repeat", str(repeat),
+                               "--demosaic", demosaic],
                               capture_output=True, text=True, env=env, check=False)
     if done.returncode != 0:
         raise RuntimeError(f"decode benchmark child failed:\n{done.stderr[-2000:]}")
     result = json.loads(done.stdout.strip().splitlines()[-1])
-    result.update(size=size, synthesis_s=synth_s, repeat=repeat, python=platform.python_version(),
+    result.update(size=size, demosaic=demosaic, synthesis_s=synth_s, repeat=repeat, python=platform.python_version(),
                   machine=platform.machine(), cpus=os.cpu_count(),
                   omp_num_threads=os.environ.get("OMP_NUM_THREADS"), date=time.strftime("%Y-%m-%d"))
     return result
@@ -118,19 +120,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--size", type=int, default=3280, help="sensor side in pixels (3280 = Lytro F01)")
     parser.add_argument("--repeat", type=int, default=3, help="decodes timed (the best is reported)")
     parser.add_argument("--json", default="bench_decode.json", help="where to save the results")
+    parser.add_argument("--demosaic", default="lenslet", choices=("lenslet", "EA", "bilinear"),
+                        help="demosaicing of the decoder (see depth.decode)")
     parser.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child:
-        print(json.dumps(_child(Path(args.child), args.repeat)))
+        print(json.dumps(_child(Path(args.child), args.repeat, args.demosaic)))
         return 0
     if args.size < 200:
         parser.error("--size must be at least 200 pixels")
-    result = run_benchmark(args.size, args.repeat)
+    result = run_benchmark(args.size, args.repeat, demosaic=args.demosaic)
     rows = [("sensor", f"{args.size}x{args.size} px, pitch {result['pitch_true_px']} px"),
             ("synthesis (not part of decode)", f"{result['synthesis_s']:.1f} s"),
             ("lenslet grid fit (white image)", f"{result['grid_fit_s']:.2f} s, {result['n_peaks']} peaks, "
                                                f"pitch {result['pitch_px']:.4f} px"),
-            ("decode (best of %d)" % args.repeat, f"{result['decode_s_best']:.2f} s"),
+            ("demosaic", result["demosaic"]),
+            ("decode, first (builds the lenslet label map)", f"{result['decode_s_all'][0]:.2f} s"),
+            ("decode, best of %d" % args.repeat, f"{result['decode_s_best']:.2f} s"),
             ("output views", "x".join(str(s) for s in result["output_shape"])),
             ("peak RSS during decode", f"{result['rss_peak_mib']:.0f} MiB "
                                        f"({result['rss_after_load_mib']:.0f} MiB before: inputs + libraries)"),

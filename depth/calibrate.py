@@ -448,8 +448,8 @@ def save_curvature_png(calibration: FieldCurvature, path: str | os.PathLike,
         g = calibration.g(direction)
         lim = float(np.max(np.abs(g))) or 1e-3
         im = axes[0, k].imshow(g, cmap="RdBu_r", vmin=-lim, vmax=lim)
-        axes[0, k].set_title(f"ĝ {direction} (px)\nrange {g.max() - g.min():.3f} px, Δo {calibration.delta_o[direction][0]:.3f} px",
-                             fontsize=9)
+        axes[0, k].set_title(f"ĝ {direction} (px)\nrange {g.max() - g.min():.3f} px, "
+                             f"Δo {calibration.delta_o[direction][0]:.3f} px", fontsize=9)
         fig.colorbar(im, ax=axes[0, k], fraction=0.046)
         if slopes is not None:
             slope, energy = slopes[direction]

@@ -24,8 +24,9 @@ Stages, in order (:func:`decode_lenslet`):
    is the rotate + scale + translate warp that puts every lenslet centre on a pixel centre, done
    lenslet by lenslet, so the hexagonal rows' half-pitch shift costs no extra interpolation and
    the angular sampling stays isotropic (a separate x/y scale would make the views' disparity
-   differ between u and v by the hex ratio's rounding).  A plain ``cv2.remap`` here halved the
-   outer views' accuracy (it mixes lenslets at the rim) and rounds coordinates to 1/32 px.
+   differ between u and v by the hex ratio's rounding).  A plain ``cv2.remap`` here mixes
+   lenslets at the rim (the 9x9 corner views' displacement error was 0.75 px instead of 0.23 px
+   on the synthesiser) and rounds coordinates to 1/32 px.
 5. **Hex to rectangular**: along each lenslet row, samples at ``x_row = j + (i mod 2)/2``
    pitches are resampled (cubic, ``cv2.remap``) onto columns ``x_start + k * rho`` with
    ``rho = row_spacing / pitch`` (sqrt(3)/2 for a regular array): square output pixels,
@@ -145,45 +146,63 @@ _PHASE_CHANNELS = {"RGGB": ((0, 1), (1, 2)), "BGGR": ((2, 1), (1, 0)), "GRBG": (
 _BILINEAR = np.array([[1.0, 2.0, 1.0], [2.0, 4.0, 2.0], [1.0, 2.0, 1.0]], np.float32) / 16.0
 
 
-def _demosaic_lenslet(ratio: np.ndarray, usable: np.ndarray, labels: np.ndarray,
-                      bayer: str) -> tuple[np.ndarray, np.ndarray]:
+def _demosaic_lenslet(ratio: np.ndarray, usable: np.ndarray, labels: np.ndarray, bayer: str,
+                      strip_rows: int = 256) -> tuple[np.ndarray, np.ndarray]:
     """Bilinear demosaicing that only averages pixels of the same lenslet image.
 
     Normalised convolution with the bilinear Bayer kernel: for each colour, the weighted mean
     of the 3x3 neighbours of that colour that lie on the same lenslet (``labels``) and are lit
     (``usable``).  Inside a lenslet image this is exactly bilinear demosaicing; near its edge it
     does not pull in the neighbouring lenslet (another spatial point, seen from the opposite
-    side of the aperture) or the dark gap.  Returns RGB and each pixel's completeness: the
-    smallest share, over the colours, of the full kernel weight that was available (1 inside a
-    lenslet image; below 1 at its rim, where the one-sided neighbours pull the colour towards
+    side of the aperture) or the dark gap.  Returns RGB (H, W, 3) and each pixel's completeness:
+    the smallest share, over the colours, of the full kernel weight that was available (1 inside
+    a lenslet image; below 1 at its rim, where the one-sided neighbours pull the colour towards
     the lenslet centre, i.e. towards a smaller disparity; 0 where a colour had no neighbour).
+    Computed in strips of ``strip_rows`` rows (even) to bound memory.
     """
     h, w = ratio.shape
-    pad = np.pad(ratio, 1, mode="constant")
-    pad_ok = np.pad(usable, 1, mode="constant")
-    pad_lab = np.pad(labels, 1, mode="constant", constant_values=-1)
     channels = _PHASE_CHANNELS[bayer]
-    num = np.zeros((h, w, 3), np.float32)
-    den = np.zeros((h, w, 3), np.float32)
-    for dy in (-1, 0, 1):
-        for dx in (-1, 0, 1):
-            sl = (slice(1 + dy, 1 + dy + h), slice(1 + dx, 1 + dx + w))
-            same = (pad_lab[sl] == labels) & pad_ok[sl]
-            weight = np.where(same, _BILINEAR[dy + 1, dx + 1], 0.0).astype(np.float32)
-            contrib = weight * pad[sl]
-            for py in (0, 1):
-                for px in (0, 1):
-                    c = channels[(py + dy) % 2][(px + dx) % 2]
-                    num[py::2, px::2, c] += contrib[py::2, px::2]
-                    den[py::2, px::2, c] += weight[py::2, px::2]
-    full = np.zeros((h, w, 3), np.float32)
+    # full kernel weight of colour c around a pixel of phase (py, px), all neighbours present
+    full = np.zeros((2, 2, 3), np.float32)
     for py in (0, 1):
         for px in (0, 1):
-            for c in range(3):  # kernel weight of colour c around this phase, all neighbours present
-                full[py::2, px::2, c] = sum(_BILINEAR[dy + 1, dx + 1] for dy in (-1, 0, 1) for dx in (-1, 0, 1)
-                                            if channels[(py + dy) % 2][(px + dx) % 2] == c)
-    completeness = np.where(usable, (den / full).min(axis=2), 0.0).astype(np.float32)
-    rgb = np.divide(num, den, out=np.zeros_like(num), where=den > 0)
+            for dy in (-1, 0, 1):
+                for dx in (-1, 0, 1):
+                    full[py, px, channels[(py + dy) % 2][(px + dx) % 2]] += _BILINEAR[dy + 1, dx + 1]
+    rgb = np.empty((h, w, 3), np.float32)
+    completeness = np.empty((h, w), np.float32)
+    strip_rows += strip_rows % 2
+    for top in range(0, h, strip_rows):
+        bottom = min(top + strip_rows, h)
+        lo, hi = max(top - 1, 0), min(bottom + 1, h)  # one halo row each side
+        pad = np.pad(ratio[lo:hi], ((top - lo == 0, bottom == hi), (1, 1)))
+        pad_ok = np.pad(usable[lo:hi], ((top - lo == 0, bottom == hi), (1, 1)))
+        pad_lab = np.pad(labels[lo:hi], ((top - lo == 0, bottom == hi), (1, 1)), constant_values=-1)
+        n = bottom - top
+        centre_lab = labels[top:bottom]
+        num = np.zeros((3, n, w), np.float32)
+        den = np.zeros((3, n, w), np.float32)
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                sl = (slice(1 + dy, 1 + dy + n), slice(1 + dx, 1 + dx + w))
+                weight = ((pad_lab[sl] == centre_lab) & pad_ok[sl]).astype(np.float32)
+                weight *= _BILINEAR[dy + 1, dx + 1]
+                contrib = weight * pad[sl]
+                for py in (0, 1):
+                    for px in (0, 1):
+                        c = channels[(py + dy) % 2][(px + dx) % 2]
+                        num[c, py::2, px::2] += contrib[py::2, px::2]
+                        den[c, py::2, px::2] += weight[py::2, px::2]
+        share = np.empty((n, w), np.float32)
+        share.fill(np.inf)
+        for py in (0, 1):
+            for px in (0, 1):
+                for c in range(3):
+                    np.minimum(share[py::2, px::2], den[c, py::2, px::2] / full[py, px, c], out=share[py::2, px::2])
+        completeness[top:bottom] = np.where(usable[top:bottom], share, 0.0)
+        np.divide(num, den, out=num, where=den > 0)
+        num[den <= 0] = 0.0
+        rgb[top:bottom] = num.transpose(1, 2, 0)
     return rgb, completeness
 
 
@@ -237,19 +256,22 @@ def _gather_own_lenslet(images: list[np.ndarray], usable: np.ndarray, labels: np
     y0 = np.clip(np.floor(map_y).astype(np.int64), 0, h - 2)
     fx = np.clip(map_x - x0, 0.0, 1.0).astype(np.float32)
     fy = np.clip(map_y - y0, 0.0, 1.0).astype(np.float32)
-    sums = [np.zeros(map_x.shape + image.shape[2:], np.float32) for image in images]
+    base = y0 * w + x0
+    flat_ok = usable.ravel()
+    flat_lab = labels.ravel()
+    flats = [image.reshape(h * w, -1) for image in images]
+    sums = [np.zeros(map_x.shape + (f.shape[1],), np.float32) for f in flats]
     total = np.zeros(map_x.shape, np.float32)
     for dy in (0, 1):
         for dx in (0, 1):
-            yy, xx = y0 + dy, x0 + dx
+            idx = base + (dy * w + dx)
             weight = (fx if dx else 1.0 - fx) * (fy if dy else 1.0 - fy)
-            weight = weight * (usable[yy, xx] & (labels[yy, xx] == own[:, None]))
+            weight *= flat_ok[idx] & (flat_lab[idx] == own[:, None])
             total += weight
-            for acc, image in zip(sums, images):
-                values = image[yy, xx]
-                acc += weight[..., None] * values if values.ndim == 3 else weight * values
-    safe = np.maximum(total, 1e-12)
-    out = [acc / (safe[..., None] if acc.ndim == 3 else safe) for acc in sums]
+            for acc, flat in zip(sums, flats):
+                acc += weight[..., None] * flat[idx]
+    safe = np.maximum(total, 1e-12)[..., None]
+    out = [(acc / safe).reshape(map_x.shape + image.shape[2:]) for acc, image in zip(sums, images)]
     return out, total
 
 
@@ -343,7 +365,7 @@ def decode_lenslet(raw: np.ndarray, white: np.ndarray, bayer: str = "BGGR", blac
     i_lo, i_hi, j_lo, j_hi = _lenslet_ranges(grid, margin=half * step + 2.0)
     rows = np.arange(i_lo, i_hi + 1)
     cols = np.arange(j_lo, j_hi + 1)
-    labels = grid.label_image()
+    labels = grid.labels()
     if options.demosaic == "lenslet":
         rgb, completeness = _demosaic_lenslet(ratio, weight_image > 0, labels, bayer)
         weight_image *= completeness

@@ -154,6 +154,15 @@ class LensletGrid:
             labels[top:top + rows.size] = ((i + 4096) * 8192 + (j + 4096)).astype(np.int32)
         return labels
 
+    def labels(self) -> np.ndarray:
+        """:meth:`label_image`, cached for the last few grids (it is per white image, like the grid)."""
+        key = (self.origin_xy, self.step_col_xy, self.step_row_xy, self.image_shape)
+        if key not in _LABEL_CACHE:
+            if len(_LABEL_CACHE) >= 2:
+                _LABEL_CACHE.pop(next(iter(_LABEL_CACHE)))
+            _LABEL_CACHE[key] = self.label_image()
+        return _LABEL_CACHE[key]
+
     def to_json(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
 
@@ -337,6 +346,7 @@ def fit_lenslet_grid(white: np.ndarray, pitch_hint: float | None = None,
 
 
 _MEMORY_CACHE: dict[str, LensletGrid] = {}
+_LABEL_CACHE: dict[tuple, np.ndarray] = {}
 _MEMORY_CACHE_SIZE = 8
 
 

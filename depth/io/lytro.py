@@ -125,7 +125,8 @@ def read_lfp(path: str | os.PathLike, white_image: str | os.PathLike | None = No
         white_source = str(white_image)
     elif white_images is not None:
         chosen = select_white_image(Path(white_images), info.zoom_step, info.focus_step, info.serial)
-        if chosen.width is not None and chosen.height is not None and (chosen.height, chosen.width) != (info.height, info.width):
+        declared = (chosen.height, chosen.width)
+        if None not in declared and declared != (info.height, info.width):
             raise LightFieldFormatError(f"{chosen.raw_path}: white image is {chosen.width}x{chosen.height}, "
                                         f"the picture {info.width}x{info.height}")
         white = read_white_image(chosen.raw_path, info.height, info.width, info.bits, max_pixels)

@@ -45,9 +45,11 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(f"field curvature from {args.lightfield} ({lf.views.shape[0]}x{lf.views.shape[1]} views of "
               f"{lf.views.shape[3]}x{lf.views.shape[2]}), degree {args.degree}, reference {args.reference}")
-        print(f"{'direction':<11} {'Δo px':>8} {'ĝ min px':>9} {'ĝ max px':>9} {'range px':>9} {'rms px':>7} {'L1 res px':>9}")
+        columns = ("Δo px", "ĝ min px", "ĝ max px", "range px", "rms px", "L1 res px")
+        print(f"{'direction':<11} " + " ".join(f"{c:>9}" for c in columns))
         for d in ("horizontal", "vertical"):
-            print(f"{d:<11} {summary[d + '_delta_o_px']:8.4f} {summary[d + '_min_px']:9.4f} {summary[d + '_max_px']:9.4f} "
-                  f"{summary[d + '_range_px']:9.4f} {summary[d + '_rms_px']:7.4f} {calibration.stats[d]['l1_objective_px']:9.4f}")
+            values = (summary[d + "_delta_o_px"], summary[d + "_min_px"], summary[d + "_max_px"],
+                      summary[d + "_range_px"], summary[d + "_rms_px"], calibration.stats[d]["l1_objective_px"])
+            print(f"{d:<11} " + " ".join(f"{v:9.4f}" for v in values))
         print(f"wrote {args.output}" + (f" and {args.png}" if args.png else ""))
     return 0

@@ -219,7 +219,7 @@ def _match_brightness(grey: np.ndarray, sigma: float) -> np.ndarray:
 
 def epi_slopes(lf: LightField, sigma: float = 1.0, window: float = 2.5, iterations: int = 3,
                max_slope: float = 4.0, brightness_sigma: float | None = 32.0,
-               min_validity: float = 0.5) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+               min_validity: float = 0.5, progress: bool = False) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """EPI slope (px per view, the project's disparity) per pixel in both directions.
 
     Parameters
@@ -240,6 +240,8 @@ def epi_slopes(lf: LightField, sigma: float = 1.0, window: float = 2.5, iteratio
     min_validity
         With a validity map (decoded lenslet images), samples below this validity are left
         out and the rest weighted by it.
+    progress
+        Show a tqdm bar (stderr) over directions and refinement rounds.
 
     Returns
     -------
@@ -251,6 +253,12 @@ def epi_slopes(lf: LightField, sigma: float = 1.0, window: float = 2.5, iteratio
     if brightness_sigma:
         grey = _match_brightness(grey, brightness_sigma)
     out = {}
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(DIRECTIONS) * max(1, iterations), desc="calibrate: EPI slopes", unit="round",
+                   leave=False)
     for axis in DIRECTIONS:
         weights = _derivative_weights(lf.validity, axis, grey.shape, min_validity)
         slope = np.zeros(grey.shape[2:], np.float32)
@@ -259,7 +267,11 @@ def epi_slopes(lf: LightField, sigma: float = 1.0, window: float = 2.5, iteratio
             warped = _shift_views(grey, slope, axis) if np.any(slope) else grey
             residual, energy = _slope_step(warped, axis, sigma, window, weights)
             slope = slope + np.clip(residual, -max_slope, max_slope).astype(np.float32)
+            if bar is not None:
+                bar.update()
         out[axis] = (slope.astype(np.float32), energy.astype(np.float32))
+    if bar is not None:
+        bar.close()
     return out
 
 

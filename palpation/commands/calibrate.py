@@ -33,8 +33,10 @@ def run(args: argparse.Namespace) -> int:
         options["white_image"] = args.white_image
     if args.white_images:
         options["white_images"] = args.white_images
+    if Path(args.lightfield).suffix.lower() in (".lfp", ".lfr") or args.white_image:
+        options["progress"] = True  # the decoder's bar
     lf = read_lightfield(args.lightfield, **options)
-    slopes = epi_slopes(lf)
+    slopes = epi_slopes(lf, progress=True)
     calibration = fit_field_curvature(slopes, degree=args.degree, reference=args.reference)
     save_calibration(calibration, args.output, extra={"source": str(args.lightfield)})
     if args.png:

@@ -87,6 +87,10 @@ class DecodeOptions:
         ``"EA"`` (OpenCV edge-aware) or ``"bilinear"``.
     strip_rows
         Lenslet rows resampled at once (bounds the memory of the remap maps).
+    max_gap_brightness
+        Refuse a white image when the picture's mean brightness in the white image's gaps
+        exceeds this share of its brightness at the lit centres (a white image of another
+        camera); ``None`` skips the check.
     """
 
     n_views: int | None = None
@@ -95,6 +99,7 @@ class DecodeOptions:
     angular_step_px: float | None = None
     demosaic: str = "lenslet"
     strip_rows: int = 48
+    max_gap_brightness: float | None = 0.5
 
     def check(self) -> None:
         if self.n_views is not None and (self.n_views < 3 or self.n_views % 2 == 0):
@@ -114,6 +119,21 @@ class DecodeOptions:
 def _normalise(image: np.ndarray, black: float, white_level: float) -> np.ndarray:
     out = (np.asarray(image, np.float32) - np.float32(black)) / np.float32(white_level - black)
     return np.clip(out, 0.0, None, out=out)
+
+
+def _gap_brightness(raw_n: np.ndarray, white_n: np.ndarray) -> float:
+    """Mean picture brightness in the white image's gaps over that in its lit lenslet centres.
+
+    The picture was taken through the same lenslets, so its gaps are dark too: 0.015 on the
+    synthesiser, against 0.86-0.94 for a white image of a camera whose grid is shifted by a few
+    pixels or has another pitch.  (Sampled on every 4th row and column.)"""
+    r, w = raw_n[::4, ::4], white_n[::4, ::4]
+    level = float(np.percentile(w, 99.0))
+    gap, lit = w < 0.05 * level, w > 0.5 * level
+    if not gap.any() or not lit.any():
+        return 0.0
+    lit_mean = float(r[lit].mean())
+    return float(r[gap].mean()) / lit_mean if lit_mean > 0 else 0.0
 
 
 def _devignette(raw_n: np.ndarray, white_n: np.ndarray, floor: float) -> tuple[np.ndarray, float]:
@@ -356,6 +376,12 @@ def decode_lenslet(raw: np.ndarray, white: np.ndarray, bayer: str = "BGGR", blac
 
     raw_n = _normalise(raw, black, white_level)
     white_n = _normalise(white, black, white_level)
+    gap_ratio = _gap_brightness(raw_n, white_n)
+    if options.max_gap_brightness is not None and gap_ratio > options.max_gap_brightness:
+        raise DecodeError(
+            f"the picture is bright where the white image has gaps between lenslets ({100 * gap_ratio:.0f} % of "
+            f"the lit level, limit {100 * options.max_gap_brightness:.0f} %): the white image's lenslet grid does "
+            f"not match the picture's, a white image of another camera?")
     ratio, clipped = _devignette(raw_n, white_n, options.white_floor)
     del raw_n
     weight_image = np.clip(grey_white(white_n), 0.0, 1.0)
@@ -429,7 +455,7 @@ def decode_lenslet(raw: np.ndarray, white: np.ndarray, bayer: str = "BGGR", blac
         "lenslet_row0": int(i_lo), "lenslet_col0": int(j_lo),
         "first_row_shifted": bool(LensletGrid.row_is_shifted(i_lo)), "row_coord0": float(j_lo + x_start),
         "row_ratio": float(rho), "bayer": bayer, "black": float(black), "white_level": float(white_level),
-        "clipped_fraction": clipped, "options": asdict(options),
+        "clipped_fraction": clipped, "gap_brightness": gap_ratio, "options": asdict(options),
         "mean_view_weight": mean_w[first:first + keep, first:first + keep].round(4).tolist(),
     }
     try:

@@ -162,6 +162,20 @@ def test_white_image_of_another_size_is_refused(synthetic):
         decode_lenslet(synthetic.raw, synthetic.white[:-2])
 
 
+def test_white_image_of_a_camera_with_another_grid_is_refused(source_views, synthetic):
+    """Same sensor size, different lenslet array: the picture's gaps do not line up."""
+    camera = synthetic.camera
+    for other in (SynthCamera(height=640, width=720, offset_xy=(3.1, 2.2)),
+                  SynthCamera(height=640, width=720, pitch_px=9.3, rotation_rad=0.01)):
+        white = synthesise_raw(source_views[:, :, :40, :40], other).white
+        with pytest.raises(DecodeError, match="white image of another camera"):
+            decode_lenslet(synthetic.raw, white, bayer=camera.bayer, black=camera.black,
+                           white_level=camera.white_level)
+    lf = decode_lenslet(synthetic.raw, synthetic.white, bayer=camera.bayer, black=camera.black,
+                        white_level=camera.white_level, options=DecodeOptions(n_views=3))
+    assert lf.metadata["decode"]["gap_brightness"] < 0.05
+
+
 def test_white_image_without_lenslets_is_refused(rng):
     with pytest.raises(GridFitError):
         fit_lenslet_grid(np.zeros((300, 300), np.uint16))

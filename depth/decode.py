@@ -263,36 +263,35 @@ def _sample_maps(grid: LensletGrid, rows: np.ndarray, cols: np.ndarray, offsets:
     return map_x, map_y, labels
 
 
-def _gather_own_lenslet(images: list[np.ndarray], usable: np.ndarray, labels: np.ndarray, map_x: np.ndarray,
-                        map_y: np.ndarray, own: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
-    """Bilinear samples of each image at (map_x, map_y) from the sample's own lenslet only.
+def _gather_own_lenslet(image: np.ndarray, usable_labels: np.ndarray, map_x: np.ndarray, map_y: np.ndarray,
+                        own: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bilinear samples of ``image`` (H, W, C) at (map_x, map_y) from the sample's own lenslet only.
 
-    The four neighbours are weighted bilinearly (float64 coordinates, exact) and kept only when
-    they are ``usable`` and carry the sample's lenslet label ``own``; the weights are then
-    renormalised.  Returns the sampled images and the kept share of the bilinear weight (1 deep
-    inside a lenslet image, less where the footprint leaves it, 0 outside)."""
-    h, w = usable.shape
+    ``usable_labels`` holds each pixel's lenslet label, or -1 where the pixel is not usable.  The
+    four neighbours are weighted bilinearly (float64 coordinates, exact) and kept only when
+    their label is the sample's ``own``; the weights are then renormalised.  Returns the samples
+    (..., C) and the kept share of the bilinear weight (1 deep inside a lenslet image, less
+    where the footprint leaves it, 0 outside)."""
+    h, w = usable_labels.shape
     x0 = np.clip(np.floor(map_x).astype(np.int64), 0, w - 2)
     y0 = np.clip(np.floor(map_y).astype(np.int64), 0, h - 2)
     fx = np.clip(map_x - x0, 0.0, 1.0).astype(np.float32)
     fy = np.clip(map_y - y0, 0.0, 1.0).astype(np.float32)
     base = y0 * w + x0
-    flat_ok = usable.ravel()
-    flat_lab = labels.ravel()
-    flats = [image.reshape(h * w, -1) for image in images]
-    sums = [np.zeros(map_x.shape + (f.shape[1],), np.float32) for f in flats]
+    flat_lab = usable_labels.ravel()
+    flat = image.reshape(h * w, image.shape[2])
+    acc = np.zeros(map_x.shape + (image.shape[2],), np.float32)
     total = np.zeros(map_x.shape, np.float32)
+    own = own[:, None]
     for dy in (0, 1):
         for dx in (0, 1):
             idx = base + (dy * w + dx)
             weight = (fx if dx else 1.0 - fx) * (fy if dy else 1.0 - fy)
-            weight *= flat_ok[idx] & (flat_lab[idx] == own[:, None])
+            weight *= flat_lab[idx] == own
             total += weight
-            for acc, flat in zip(sums, flats):
-                acc += weight[..., None] * flat[idx]
-    safe = np.maximum(total, 1e-12)[..., None]
-    out = [(acc / safe).reshape(map_x.shape + image.shape[2:]) for acc, image in zip(sums, images)]
-    return out, total
+            acc += weight[..., None] * flat[idx]
+    acc /= np.maximum(total, 1e-12)[..., None]
+    return acc, total
 
 
 def _choose_views(weights: np.ndarray, options: DecodeOptions) -> int:
@@ -398,12 +397,15 @@ def decode_lenslet(raw: np.ndarray, white: np.ndarray, bayer: str = "BGGR", blac
         del completeness
     else:
         rgb = _demosaic(ratio, bayer, options.demosaic)
-    covered = weight_image > 0
-    del ratio
+    usable_labels = np.where(weight_image > 0, labels, -1).astype(np.int32)
+    del labels, ratio
+    # colour and white weight side by side: one gather fetches all four per neighbour
+    rgbw = np.concatenate([rgb, weight_image[..., None]], axis=2)
+    del rgb, weight_image
     # mean weight per view from every 4th lenslet row, to choose the kept views first
     mx, my, own = _sample_maps(grid, rows[::4], cols, offsets, step)
-    (white_s,), share = _gather_own_lenslet([weight_image], covered, labels, mx, my, own)
-    mean_w = (white_s * share).mean(axis=0).reshape(n_ang, n_ang)
+    white_s, share = _gather_own_lenslet(rgbw[..., 3:], usable_labels, mx, my, own)
+    mean_w = (white_s[..., 0] * share).mean(axis=0).reshape(n_ang, n_ang)
     keep = _choose_views(mean_w, options)
     first = (n_ang - keep) // 2
     kept = offsets[first:first + keep]
@@ -419,13 +421,12 @@ def decode_lenslet(raw: np.ndarray, white: np.ndarray, bayer: str = "BGGR", blac
     for s0 in starts:
         chunk = rows[s0:s0 + options.strip_rows]
         mx, my, own = _sample_maps(grid, chunk, cols, kept, step)
-        (samples, white_s), share = _gather_own_lenslet([rgb, weight_image], covered, labels, mx, my, own)
-        samples = samples.reshape(chunk.size, n_j, keep, keep, 3)
-        hex_views[:, :, s0:s0 + chunk.size] = samples.transpose(2, 3, 0, 1, 4)
-        weights = (white_s * share).reshape(chunk.size, n_j, keep, keep)
+        samples, share = _gather_own_lenslet(rgbw, usable_labels, mx, my, own)
+        rgb_s = samples[..., :3].reshape(chunk.size, n_j, keep, keep, 3)
+        hex_views[:, :, s0:s0 + chunk.size] = rgb_s.transpose(2, 3, 0, 1, 4)
+        weights = (samples[..., 3] * share).reshape(chunk.size, n_j, keep, keep)
         hex_weight[:, :, s0:s0 + chunk.size] = weights.transpose(2, 3, 0, 1)
-    del labels, covered
-    del rgb, weight_image
+    del usable_labels, rgbw
 
     # stage 5: hex rows -> rectangular columns of square pixels
     rho = grid.row_spacing_px / pitch

@@ -98,7 +98,7 @@ class DecodeOptions:
     white_floor: float = 0.05
     angular_step_px: float | None = None
     demosaic: str = "lenslet"
-    strip_rows: int = 48
+    strip_rows: int = 24
     max_gap_brightness: float | None = 0.5
 
     def check(self) -> None:
@@ -167,14 +167,15 @@ _BILINEAR = np.array([[1.0, 2.0, 1.0], [2.0, 4.0, 2.0], [1.0, 2.0, 1.0]], np.flo
 
 
 def _demosaic_lenslet(ratio: np.ndarray, usable: np.ndarray, labels: np.ndarray, bayer: str,
-                      strip_rows: int = 256) -> tuple[np.ndarray, np.ndarray]:
+                      out: np.ndarray, strip_rows: int = 256) -> np.ndarray:
     """Bilinear demosaicing that only averages pixels of the same lenslet image.
 
     Normalised convolution with the bilinear Bayer kernel: for each colour, the weighted mean
     of the 3x3 neighbours of that colour that lie on the same lenslet (``labels``) and are lit
     (``usable``).  Inside a lenslet image this is exactly bilinear demosaicing; near its edge it
     does not pull in the neighbouring lenslet (another spatial point, seen from the opposite
-    side of the aperture) or the dark gap.  Returns RGB (H, W, 3) and each pixel's completeness:
+    side of the aperture) or the dark gap.  Writes RGB into ``out`` (H, W, 3) and returns each
+    pixel's completeness:
     the smallest share, over the colours, of the full kernel weight that was available (1 inside
     a lenslet image; below 1 at its rim, where the one-sided neighbours pull the colour towards
     the lenslet centre, i.e. towards a smaller disparity; 0 where a colour had no neighbour).
@@ -189,7 +190,7 @@ def _demosaic_lenslet(ratio: np.ndarray, usable: np.ndarray, labels: np.ndarray,
             for dy in (-1, 0, 1):
                 for dx in (-1, 0, 1):
                     full[py, px, channels[(py + dy) % 2][(px + dx) % 2]] += _BILINEAR[dy + 1, dx + 1]
-    rgb = np.empty((h, w, 3), np.float32)
+    rgb = out
     completeness = np.empty((h, w), np.float32)
     strip_rows += strip_rows % 2
     for top in range(0, h, strip_rows):
@@ -223,7 +224,7 @@ def _demosaic_lenslet(ratio: np.ndarray, usable: np.ndarray, labels: np.ndarray,
         np.divide(num, den, out=num, where=den > 0)
         num[den <= 0] = 0.0
         rgb[top:bottom] = num.transpose(1, 2, 0)
-    return rgb, completeness
+    return completeness
 
 
 def _lenslet_ranges(grid: LensletGrid, margin: float) -> tuple[int, int, int, int]:
@@ -391,17 +392,15 @@ def decode_lenslet(raw: np.ndarray, white: np.ndarray, bayer: str = "BGGR", blac
     rows = np.arange(i_lo, i_hi + 1)
     cols = np.arange(j_lo, j_hi + 1)
     labels = grid.labels()
-    if options.demosaic == "lenslet":
-        rgb, completeness = _demosaic_lenslet(ratio, weight_image > 0, labels, bayer)
-        weight_image *= completeness
-        del completeness
-    else:
-        rgb = _demosaic(ratio, bayer, options.demosaic)
-    usable_labels = np.where(weight_image > 0, labels, -1).astype(np.int32)
-    del labels, ratio
     # colour and white weight side by side: one gather fetches all four per neighbour
-    rgbw = np.concatenate([rgb, weight_image[..., None]], axis=2)
-    del rgb, weight_image
+    rgbw = np.empty(ratio.shape + (4,), np.float32)
+    if options.demosaic == "lenslet":
+        weight_image *= _demosaic_lenslet(ratio, weight_image > 0, labels, bayer, out=rgbw[..., :3])
+    else:
+        rgbw[..., :3] = _demosaic(ratio, bayer, options.demosaic)
+    rgbw[..., 3] = weight_image
+    usable_labels = np.where(weight_image > 0, labels, -1).astype(np.int32)
+    del labels, ratio, weight_image
     # mean weight per view from every 4th lenslet row, to choose the kept views first
     mx, my, own = _sample_maps(grid, rows[::4], cols, offsets, step)
     white_s, share = _gather_own_lenslet(rgbw[..., 3:], usable_labels, mx, my, own)

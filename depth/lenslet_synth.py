@@ -17,6 +17,10 @@ decode benchmark.  The model is the decoder's, stated forward:
   in counts ``black + (white_level - black) * value``, optionally with Gaussian noise from a
   seed, on the chosen Bayer mosaic.
 
+Angles outside the source's views are clamped to its outermost views, so the source should
+cover the whole lenslet disc: ``2 * ceil(disc_radius * pitch / step) + 1`` views per axis (13 for
+the defaults) when the decoded outer views are to be compared with it.
+
 Deterministic: the same arguments give the same arrays, bit for bit.
 """
 

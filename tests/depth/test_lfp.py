@@ -197,3 +197,23 @@ def test_bad_toc_json(tmp_path):
     path.write_bytes(serialise_lfp([Section("LFM", "", json.dumps({"frames": []}).encode())]))
     with pytest.raises(LFPError, match="lists no frames"):
         read_lightfield(path)
+
+
+def test_white_image_selection_rules(picture, tmp_path):
+    from depth.io.white_images import select_white_image
+
+    white = picture[1].white
+    write_white_folder(tmp_path, [(white, "CAM1", 1000, 100), (white, "CAM1", 1000, 400), (white, "CAM1", 1300, 390)])
+    assert select_white_image(tmp_path, 1010, 380, "CAM1").raw_path.name == "MOD_0001.RAW"  # zoom, then focus
+    assert select_white_image(tmp_path, 1290, 100, "CAM1").raw_path.name == "MOD_0002.RAW"  # zoom wins
+    with pytest.raises(LightFieldFormatError, match="no zoom/focus step"):
+        select_white_image(tmp_path, None, None, "CAM1")
+    (tmp_path / "MOD_0002.TXT").write_text("{broken")
+    with pytest.raises(LightFieldFormatError, match="MOD_0002.TXT.*not valid JSON"):
+        select_white_image(tmp_path, 1010, 380, "CAM1")
+    with pytest.raises(LightFieldFormatError, match="absent: white-image folder not found"):
+        select_white_image(tmp_path / "absent", 1, 1)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(LightFieldFormatError, match="no MOD_"):
+        select_white_image(empty, 1, 1)

@@ -156,6 +156,26 @@ def test_real_lytro_checkerboard_curvature(shared_data, tmp_path):
     assert 0.3 < summary["horizontal_delta_o_px"] < 0.5 and 0.3 < summary["vertical_delta_o_px"] < 0.5
     assert 0.02 < summary["horizontal_range_px"] < 0.3 and 0.02 < summary["vertical_range_px"] < 0.3
     assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
+    # applying it flattens the board: the 4x4 block means of slope - Δo spread less
+    from depth.calibrate import _normalised_grid
+    from depth.io import read_lightfield
+
+    lf = read_lightfield(shared_data / "lytro" / "checkerboard_15cm_7x7")
+    before, after = epi_slopes(lf), epi_slopes(apply_calibration(lf, calibration))
+    yn, xn = _normalised_grid(calibration.shape)
+    for direction in ("horizontal", "vertical"):
+        ref = calibration.delta_o[direction]
+        plane = ref[0] + ref[1] * xn + ref[2] * yn
+        spreads = []
+        for slopes in (before, after):
+            slope, energy = slopes[direction]
+            ok = energy > np.quantile(energy, 0.5)
+            dev = np.where(ok, slope - plane, np.nan)[8:-8, 8:-8]
+            h, w = dev.shape
+            blocks = [np.nanmean(dev[i * h // 4:(i + 1) * h // 4, j * w // 4:(j + 1) * w // 4])
+                      for i in range(4) for j in range(4)]
+            spreads.append(max(blocks) - min(blocks))
+        assert spreads[1] < 0.5 * spreads[0], (direction, spreads)
 
 
 def test_calibrate_command_on_a_synthetic_plane(tmp_path, capsys):

@@ -11,11 +11,12 @@ Stages, in order (:func:`decode_lenslet`):
    convolution that averages, for each colour, only the 3x3 neighbours on the *same* lenslet
    image that are lit; OpenCV's ``cv2.cvtColor`` Bayer -> RGB (``"EA"`` edge-aware,
    ``"bilinear"``) is the alternative.  Measured on the synthesiser (plane of disparity 0.3 px,
-   13x13-view source): the decoded 9x9 light field's EPI slopes are 0.292 / 0.292 px
+   13x13-view source): the decoded 9x9 light field's EPI slopes are 0.293 / 0.292 px
    (horizontal / vertical) with the lenslet-aware demosaic and 0.270 / 0.256 px with OpenCV's EA,
    whose 3x3 footprint pulls in, near the rim of each lenslet image, the neighbouring lenslet (a
    different spatial point seen from the opposite side of the aperture) and the dark gap; inner
-   7x7: 0.298 / 0.296 against 0.296 / 0.289.  Hence the default, at about 1.5x the decode time.
+   7x7: 0.299 / 0.296 against 0.295 / 0.289.  Hence the default; both cost about the same
+   (:mod:`depth.bench_decode`).  Both live in :mod:`depth.demosaic`.
 4. **Alignment and slicing, one resampling**: for lenslet (i, j) of the fitted
    :class:`~depth.lenslet_grid.LensletGrid` and angular offsets (s, t) in ``-N..N``, the sample
    at ``centre(i, j) + s * step * n + t * step * r`` (``r`` along the rows, ``n`` their downward
@@ -55,13 +56,12 @@ from typing import Any
 
 import numpy as np
 
+from depth.demosaic import BAYER_CODES, demosaic_lenslet, demosaic_opencv
 from depth.lenslet_grid import LensletGrid, grey_white, lenslet_grid_for
 from depth.lightfield import LightField, LightFieldError
 
-__all__ = ["DecodeOptions", "DecodeError", "decode_lenslet", "BAYER_CODES"]
+__all__ = ["DecodeOptions", "DecodeError", "decode_lenslet"]
 
-#: Sensor Bayer pattern (top-left 2x2, row-major) -> OpenCV conversion code suffix.
-BAYER_CODES = {"RGGB": "BG", "BGGR": "RG", "GRBG": "GB", "GBRG": "GR"}
 
 
 class DecodeError(LightFieldError):
@@ -149,82 +149,6 @@ def _devignette(raw_n: np.ndarray, white_n: np.ndarray, floor: float) -> tuple[n
     clipped = float(np.mean(ratio > 1.0))
     np.clip(ratio, 0.0, 1.0, out=ratio)
     return ratio, clipped
-
-
-def _demosaic(ratio: np.ndarray, bayer: str, method: str) -> np.ndarray:
-    import cv2
-
-    code = BAYER_CODES[bayer]
-    suffix = "_EA" if method == "EA" else ""
-    mosaic = np.rint(ratio * 65535.0).astype(np.uint16)
-    rgb = cv2.cvtColor(mosaic, getattr(cv2, f"COLOR_Bayer{code}2RGB{suffix}"))
-    return rgb.astype(np.float32) * np.float32(1.0 / 65535.0)
-
-
-#: Bayer pattern -> channel (0 R, 1 G, 2 B) of the 2x2 phases, row-major.
-_PHASE_CHANNELS = {"RGGB": ((0, 1), (1, 2)), "BGGR": ((2, 1), (1, 0)), "GRBG": ((1, 0), (2, 1)), "GBRG": ((1, 2), (0, 1))}
-_BILINEAR = np.array([[1.0, 2.0, 1.0], [2.0, 4.0, 2.0], [1.0, 2.0, 1.0]], np.float32) / 16.0
-
-
-def _demosaic_lenslet(ratio: np.ndarray, usable: np.ndarray, labels: np.ndarray, bayer: str,
-                      out: np.ndarray, strip_rows: int = 256) -> np.ndarray:
-    """Bilinear demosaicing that only averages pixels of the same lenslet image.
-
-    Normalised convolution with the bilinear Bayer kernel: for each colour, the weighted mean
-    of the 3x3 neighbours of that colour that lie on the same lenslet (``labels``) and are lit
-    (``usable``).  Inside a lenslet image this is exactly bilinear demosaicing; near its edge it
-    does not pull in the neighbouring lenslet (another spatial point, seen from the opposite
-    side of the aperture) or the dark gap.  Writes RGB into ``out`` (H, W, 3) and returns each
-    pixel's completeness:
-    the smallest share, over the colours, of the full kernel weight that was available (1 inside
-    a lenslet image; below 1 at its rim, where the one-sided neighbours pull the colour towards
-    the lenslet centre, i.e. towards a smaller disparity; 0 where a colour had no neighbour).
-    Computed in strips of ``strip_rows`` rows (even) to bound memory.
-    """
-    h, w = ratio.shape
-    channels = _PHASE_CHANNELS[bayer]
-    # full kernel weight of colour c around a pixel of phase (py, px), all neighbours present
-    full = np.zeros((2, 2, 3), np.float32)
-    for py in (0, 1):
-        for px in (0, 1):
-            for dy in (-1, 0, 1):
-                for dx in (-1, 0, 1):
-                    full[py, px, channels[(py + dy) % 2][(px + dx) % 2]] += _BILINEAR[dy + 1, dx + 1]
-    rgb = out
-    completeness = np.empty((h, w), np.float32)
-    strip_rows += strip_rows % 2
-    for top in range(0, h, strip_rows):
-        bottom = min(top + strip_rows, h)
-        lo, hi = max(top - 1, 0), min(bottom + 1, h)  # one halo row each side
-        pad = np.pad(ratio[lo:hi], ((top - lo == 0, bottom == hi), (1, 1)))
-        pad_ok = np.pad(usable[lo:hi], ((top - lo == 0, bottom == hi), (1, 1)))
-        pad_lab = np.pad(labels[lo:hi], ((top - lo == 0, bottom == hi), (1, 1)), constant_values=-1)
-        n = bottom - top
-        centre_lab = labels[top:bottom]
-        num = np.zeros((3, n, w), np.float32)
-        den = np.zeros((3, n, w), np.float32)
-        for dy in (-1, 0, 1):
-            for dx in (-1, 0, 1):
-                sl = (slice(1 + dy, 1 + dy + n), slice(1 + dx, 1 + dx + w))
-                weight = ((pad_lab[sl] == centre_lab) & pad_ok[sl]).astype(np.float32)
-                weight *= _BILINEAR[dy + 1, dx + 1]
-                contrib = weight * pad[sl]
-                for py in (0, 1):
-                    for px in (0, 1):
-                        c = channels[(py + dy) % 2][(px + dx) % 2]
-                        num[c, py::2, px::2] += contrib[py::2, px::2]
-                        den[c, py::2, px::2] += weight[py::2, px::2]
-        share = np.empty((n, w), np.float32)
-        share.fill(np.inf)
-        for py in (0, 1):
-            for px in (0, 1):
-                for c in range(3):
-                    np.minimum(share[py::2, px::2], den[c, py::2, px::2] / full[py, px, c], out=share[py::2, px::2])
-        completeness[top:bottom] = np.where(usable[top:bottom], share, 0.0)
-        np.divide(num, den, out=num, where=den > 0)
-        num[den <= 0] = 0.0
-        rgb[top:bottom] = num.transpose(1, 2, 0)
-    return completeness
 
 
 def _lenslet_ranges(grid: LensletGrid, margin: float) -> tuple[int, int, int, int]:
@@ -327,7 +251,7 @@ def decode_lenslet(raw: np.ndarray, white: np.ndarray, bayer: str = "BGGR", blac
     raw, white
         Raw picture and white image, (H, W) Bayer counts (any numeric type), same size.
     bayer
-        Sensor pattern, one of :data:`BAYER_CODES` (``"BGGR"`` on a first-generation Lytro).
+        Sensor pattern, one of :data:`depth.demosaic.BAYER_CODES` (``"BGGR"`` on a first-generation Lytro).
     black, white_level
         Sensor levels in counts; ``white_level`` defaults to the dtype's maximum for integers, 1.0
         for floats.
@@ -395,9 +319,9 @@ def decode_lenslet(raw: np.ndarray, white: np.ndarray, bayer: str = "BGGR", blac
     # colour and white weight side by side: one gather fetches all four per neighbour
     rgbw = np.empty(ratio.shape + (4,), np.float32)
     if options.demosaic == "lenslet":
-        weight_image *= _demosaic_lenslet(ratio, weight_image > 0, labels, bayer, out=rgbw[..., :3])
+        weight_image *= demosaic_lenslet(ratio, weight_image > 0, labels, bayer, out=rgbw[..., :3])
     else:
-        rgbw[..., :3] = _demosaic(ratio, bayer, options.demosaic)
+        rgbw[..., :3] = demosaic_opencv(ratio, bayer, options.demosaic)
     rgbw[..., 3] = weight_image
     usable_labels = np.where(weight_image > 0, labels, -1).astype(np.int32)
     del labels, ratio, weight_image

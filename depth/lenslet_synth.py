@@ -31,13 +31,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from depth.demosaic import PHASE_CHANNELS, bayer_channels
 from depth.lenslet_grid import LensletGrid
 
 __all__ = ["SynthCamera", "SyntheticRaw", "synthesise_raw", "textured_lightfield", "lytro_metadata",
-           "synthetic_lfp", "write_white_folder", "BAYER_PHASES"]
+           "synthetic_lfp", "write_white_folder"]
 
-#: Bayer pattern -> channel index (0 R, 1 G, 2 B) of the 2x2 phases (0,0), (0,1), (1,0), (1,1).
-BAYER_PHASES = {"RGGB": (0, 1, 1, 2), "BGGR": (2, 1, 1, 0), "GRBG": (1, 0, 2, 1), "GBRG": (1, 2, 0, 1)}
 
 
 @dataclass(frozen=True)
@@ -120,8 +119,8 @@ def synthesise_raw(views: np.ndarray, camera: SynthCamera = SynthCamera(), strip
     views = np.asarray(views, dtype=np.float32)
     if views.ndim != 5 or views.shape[-1] != 3:
         raise ValueError(f"synthesise_raw: views must be (U, V, H, W, 3), got {views.shape}")
-    if camera.bayer not in BAYER_PHASES:
-        raise ValueError(f"synthesise_raw: bayer must be one of {sorted(BAYER_PHASES)}, got {camera.bayer!r}")
+    if camera.bayer not in PHASE_CHANNELS:
+        raise ValueError(f"synthesise_raw: bayer must be one of {sorted(PHASE_CHANNELS)}, got {camera.bayer!r}")
     n_u, n_v, h, w, _ = views.shape
     grid = camera.grid()
     uc, vc = (n_u - 1) / 2.0, (n_v - 1) / 2.0
@@ -132,7 +131,6 @@ def synthesise_raw(views: np.ndarray, camera: SynthCamera = SynthCamera(), strip
     nx, ny = -ry, rx
     step = camera.step_px
     stretch = pitch / grid.row_spacing_px
-    phases = BAYER_PHASES[camera.bayer]
     gains = np.asarray(camera.colour_gain, np.float64)
     scale = camera.white_level - camera.black
     rng = np.random.default_rng(camera.seed)
@@ -158,8 +156,7 @@ def synthesise_raw(views: np.ndarray, camera: SynthCamera = SynthCamera(), strip
         x_row = lj + np.mod(li, 2) / 2.0
         sy = yc + li
         sx = xc + x_row * stretch
-        phase = (np.mod(py.astype(np.int64), 2) * 2 + np.mod(px.astype(np.int64), 2))
-        chan = np.choose(phase, phases)
+        chan = bayer_channels(camera.bayer, py.astype(np.int64), px.astype(np.int64))
         radiance = np.zeros_like(profile)
         for c in range(3):
             sel = chan == c

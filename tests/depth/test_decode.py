@@ -194,3 +194,20 @@ def test_decode_benchmark_runs_and_reports(tmp_path):
     assert result["decode_s_best"] > 0 and result["rss_peak_mib"] > 0
     assert result["pitch_px"] == pytest.approx(result["pitch_true_px"], abs=0.02)
     assert result["output_shape"][:2] == [9, 9]
+
+
+def test_lenslet_demosaic_is_bilinear_inside_and_never_crosses_lenslets(rng):
+    from depth.demosaic import demosaic_lenslet, demosaic_opencv
+
+    mosaic = rng.random((32, 40)).astype(np.float32)
+    one = np.zeros((32, 40), np.int32)
+    out = np.empty((32, 40, 3), np.float32)
+    completeness = demosaic_lenslet(mosaic, np.ones((32, 40), bool), one, "BGGR", out, strip_rows=10)
+    reference = demosaic_opencv(mosaic, "BGGR", "bilinear")
+    np.testing.assert_allclose(out[2:-2, 2:-2], reference[2:-2, 2:-2], atol=2e-4)
+    assert completeness[2:-2, 2:-2].min() == pytest.approx(1.0)
+    # two lenslets side by side: the left one's colours never see the right one's values
+    two = np.where(np.arange(40)[None, :] < 20, 0, 1).repeat(32, axis=0).astype(np.int32)
+    bright_right = np.where(two == 1, 1.0, 0.2).astype(np.float32)
+    demosaic_lenslet(bright_right, np.ones((32, 40), bool), two, "RGGB", out)
+    assert np.allclose(out[:, :20], 0.2) and np.allclose(out[:, 20:], 1.0)

@@ -19,14 +19,16 @@ BAYER_CODES = {"RGGB": "BG", "BGGR": "RG", "GRBG": "GB", "GBRG": "GR"}
 #: Sensor Bayer pattern -> channel (0 R, 1 G, 2 B) of the 2x2 phases: ``PHASE_CHANNELS[p][y % 2][x % 2]``.
 PHASE_CHANNELS = {"RGGB": ((0, 1), (1, 2)), "BGGR": ((2, 1), (1, 0)), "GRBG": ((1, 0), (2, 1)), "GBRG": ((1, 2), (0, 1))}
 
-#: Bilinear Bayer interpolation kernels per channel (R, G, B), normalised by the weight found:
-#: red and blue average their 2 or 4 nearest samples, green its 4 edge neighbours, and a
-#: pixel's own colour keeps its measured value.
-BILINEAR_KERNEL = np.array([
-    [[1.0, 2.0, 1.0], [2.0, 4.0, 2.0], [1.0, 2.0, 1.0]],
-    [[0.0, 1.0, 0.0], [1.0, 4.0, 1.0], [0.0, 1.0, 0.0]],
-    [[1.0, 2.0, 1.0], [2.0, 4.0, 2.0], [1.0, 2.0, 1.0]],
-], np.float32) / 16.0
+#: The bilinear Bayer kernel, normalised per colour by the weight found: red and blue average
+#: their 2 or 4 nearest samples, green its 4 edge neighbours (its diagonal neighbours are skipped,
+#: see :func:`_uses`), and a pixel's own colour keeps its measured value.
+BILINEAR_KERNEL = np.array([[1.0, 2.0, 1.0], [2.0, 4.0, 2.0], [1.0, 2.0, 1.0]], np.float32) / 16.0
+
+
+def _uses(channel: int, dy: int, dx: int) -> bool:
+    """Whether a neighbour of ``channel`` at offset (dy, dx) enters bilinear demosaicing: all do,
+    except green diagonal neighbours (at a green site, green keeps its own value)."""
+    return not (channel == 1 and dy != 0 and dx != 0)
 
 
 def bayer_channels(bayer: str, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
@@ -91,7 +93,8 @@ def demosaic_lenslet(ratio: np.ndarray, usable: np.ndarray, labels: np.ndarray, 
             for dy in (-1, 0, 1):
                 for dx in (-1, 0, 1):
                     c = channels[(py + dy) % 2][(px + dx) % 2]
-                    full[py, px, c] += BILINEAR_KERNEL[c, dy + 1, dx + 1]
+                    if _uses(c, dy, dx):
+                        full[py, px, c] += BILINEAR_KERNEL[dy + 1, dx + 1]
     rgb = out
     completeness = np.empty((h, w), np.float32)
     strip_rows += strip_rows % 2
@@ -108,15 +111,15 @@ def demosaic_lenslet(ratio: np.ndarray, usable: np.ndarray, labels: np.ndarray, 
         for dy in (-1, 0, 1):
             for dx in (-1, 0, 1):
                 sl = (slice(1 + dy, 1 + dy + n), slice(1 + dx, 1 + dx + w))
-                same = ((pad_lab[sl] == centre_lab) & pad_ok[sl]).astype(np.float32)
-                values = same * pad[sl]
+                weight = ((pad_lab[sl] == centre_lab) & pad_ok[sl]).astype(np.float32)
+                weight *= BILINEAR_KERNEL[dy + 1, dx + 1]
+                contrib = weight * pad[sl]
                 for py in (0, 1):
                     for px in (0, 1):
                         c = channels[(py + dy) % 2][(px + dx) % 2]
-                        k = BILINEAR_KERNEL[c, dy + 1, dx + 1]
-                        if k:
-                            num[c, py::2, px::2] += k * values[py::2, px::2]
-                            den[c, py::2, px::2] += k * same[py::2, px::2]
+                        if _uses(c, dy, dx):
+                            num[c, py::2, px::2] += contrib[py::2, px::2]
+                            den[c, py::2, px::2] += weight[py::2, px::2]
         share = np.empty((n, w), np.float32)
         share.fill(np.inf)
         for py in (0, 1):

@@ -16,8 +16,6 @@ import re
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from depth.io.errors import IncompleteGridError, LightFieldFormatError
 from depth.io.images import DEFAULT_MAX_PIXELS
 from depth.io.pfm import read_pfm

@@ -32,16 +32,17 @@ Stages, in order (:func:`decode_lenslet`):
    pitches are resampled (cubic, ``cv2.remap``) onto columns ``x_start + k * rho`` with
    ``rho = row_spacing / pitch`` (sqrt(3)/2 for a regular array): square output pixels,
    2/sqrt(3) more columns than lenslets per row.
-6. **Trimming**: views whose mean white-image weight is below ``min_view_weight`` of the
-   centre view's are dropped (the dark edge of the lenslet disc), keeping an odd square grid;
-   ``n_views`` forces the size.  The corners of the kept square fall outside the round lenslet
-   image: their low weight is in the validity map.
+6. **Trimming**: the odd square of views is grown from the centre while the middle views of
+   its edges keep a mean weight (stage 7's, before the disc) of at least ``min_view_weight`` of
+   the centre view's, dropping the dark rim of the lenslet disc; ``n_views`` forces the size.
+   The corners of the kept square fall outside the round lenslet image: their low weight is in
+   the validity map.
 7. **Validity**: the white image sampled like the picture, relative to its bright level, in
    [0, 1]; 0 where it was below ``white_floor``; times the demosaic's completeness (the share
    of its kernel found on the lenslet: below 1 at the rim, where the colour is biased towards
-   the centre) and the share of the bilinear footprint on the lenslet; times a soft disc of radius pitch/2 in the
-   angular plane, because samples farther from the centre than half a pitch (the corners of
-   the square of views) may lie on a neighbouring lenslet's image, bright but wrong.
+   the centre) and the share of the bilinear footprint on the lenslet; times a soft disc of
+   radius pitch/2 in the angular plane, because samples farther from the centre than half a
+   pitch (the corners of the square of views) may lie on a neighbouring lenslet's image.
 
 The output's disparity convention is the project's (:mod:`depth.lightfield`); the metadata's
 ``decode`` entry records the grid, the angular step and where output pixel (0, 0) lies
@@ -77,16 +78,17 @@ class DecodeOptions:
     n_views
         Odd number of views kept per axis; ``None`` trims automatically.
     min_view_weight
-        Automatic trimming keeps views whose mean white weight is at least this share of the
-        centre view's.
+        Automatic trimming keeps the square whose edge-middle views have a mean weight of at
+        least this share of the centre view's (stage 6).
     white_floor
         White-image values below this share of their Bayer phase's bright level are gaps.
     angular_step_px
         Sensor distance between neighbouring views (px); default ``pitch / ceil(pitch)``.
     demosaic
-        ``"EA"`` (OpenCV edge-aware) or ``"bilinear"``.
+        ``"lenslet"`` (lenslet-aware bilinear, the default), ``"EA"`` (OpenCV edge-aware) or
+        ``"bilinear"`` (OpenCV); see stage 3.
     strip_rows
-        Lenslet rows resampled at once (bounds the memory of the remap maps).
+        Lenslet rows sliced at once (bounds the memory of the gathers).
     max_gap_brightness
         Refuse a white image when the picture's mean brightness in the white image's gaps
         exceeds this share of its brightness at the lit centres (a white image of another

@@ -20,7 +20,8 @@ Stages, in order (:func:`decode_lenslet`):
 4. **Alignment and slicing, one resampling**: for lenslet (i, j) of the fitted
    :class:`~depth.lenslet_grid.LensletGrid` and angular offsets (s, t) in ``-N..N``, the sample
    at ``centre(i, j) + s * step * n + t * step * r`` (``r`` along the rows, ``n`` their downward
-   normal, ``step = pitch / ceil(pitch)`` px) is interpolated bilinearly from the four
+   normal, ``step = pitch / ceil(pitch - 0.05)`` px, see
+   :func:`~depth.lenslet_grid.default_angular_step`) is interpolated bilinearly from the four
    neighbouring pixels *of the same lenslet* (weights renormalised; float64 coordinates).  This
    is the rotate + scale + translate warp that puts every lenslet centre on a pixel centre, done
    lenslet by lenslet, so the hexagonal rows' half-pitch shift costs no extra interpolation and
@@ -58,7 +59,7 @@ from typing import Any
 import numpy as np
 
 from depth.demosaic import BAYER_CODES, demosaic_lenslet, demosaic_opencv
-from depth.lenslet_grid import LensletGrid, grey_white, lenslet_grid_for
+from depth.lenslet_grid import LensletGrid, default_angular_step, grey_white, lenslet_grid_for
 from depth.lightfield import LightField, LightFieldError
 
 __all__ = ["DecodeOptions", "DecodeError", "decode_lenslet"]
@@ -83,7 +84,7 @@ class DecodeOptions:
     white_floor
         White-image values below this share of their Bayer phase's bright level are gaps.
     angular_step_px
-        Sensor distance between neighbouring views (px); default ``pitch / ceil(pitch)``.
+        Sensor distance between neighbouring views (px); default :func:`depth.lenslet_grid.default_angular_step`.
     demosaic
         ``"lenslet"`` (lenslet-aware bilinear, the default), ``"EA"`` (OpenCV edge-aware) or
         ``"bilinear"`` (OpenCV); see stage 3.
@@ -295,7 +296,7 @@ def decode_lenslet(raw: np.ndarray, white: np.ndarray, bayer: str = "BGGR", blac
     elif tuple(grid.image_shape) != raw.shape:
         raise DecodeError(f"lenslet grid was fitted to a {grid.image_shape} image, the raw is {raw.shape}")
     pitch = grid.pitch_px
-    step = options.angular_step_px or pitch / math.ceil(pitch)
+    step = options.angular_step_px or default_angular_step(pitch)
     half = int(math.floor(0.5 * pitch / step + 1e-6))
     offsets = np.arange(-half, half + 1, dtype=np.float64)
     n_ang = offsets.size

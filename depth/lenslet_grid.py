@@ -24,9 +24,12 @@ Fit
    out (a Gaussian low-pass of two pitches; its gradient would pull centroids towards the sensor
    centre and shrink the pitch), Gaussian smoothing with sigma of a fifth of the pitch, regional
    maxima (``scipy.ndimage.maximum_filter``).
-3. Sub-pixel centres: centroid of the smoothed white above 90 % of the peak's height, over a
-   disc of 0.45 pitch.  Measured on the synthesiser: a 50 % threshold gives 0.33 px RMS per
-   peak (the disc truncates the contour: pixel locking), 90 % gives 0.06 px.
+3. Sub-pixel centres: a parabola through the log of the smoothed white at each maximum and its
+   four neighbours (separately in x and y).  Measured on the synthesiser, largest lattice error
+   over the sensor for four cameras (pitch 10.0 unrotated, 10.38, 9.71, 14.0 unrotated): 0.037,
+   0.015, 0.019, 0.038 px, against 0.061, 0.018, 0.022, 0.043 px for a centroid above 90 % of
+   the peak (which pixel-locks when every lenslet has the same sub-pixel phase) and 0.33 px RMS
+   per peak for a centroid above 50 %.
 4. Lattice indices by rounding in the current lattice basis, then a linear least-squares fit
    of origin and the two steps, grown from the centre outwards (radii of 12, 48 pitches, then
    all) with peaks farther than 0.25 pitch from the fit rejected each round.
@@ -50,7 +53,22 @@ from depth.fileio import atomic_write
 from depth.lightfield import LightFieldError
 
 __all__ = ["LensletGrid", "GridFitError", "fit_lenslet_grid", "lenslet_grid_for", "estimate_pitch_rotation",
-           "grey_white"]
+           "grey_white", "default_angular_step", "PITCH_ROUNDING_TOLERANCE_PX"]
+
+#: A pitch this close above an integer P counts as P samples per lenslet, not P + 1.
+PITCH_ROUNDING_TOLERANCE_PX = 0.05
+
+
+def default_angular_step(pitch_px: float) -> float:
+    """Sensor distance between neighbouring views (px): ``pitch / ceil(pitch - 0.05)``.
+
+    Dansereau's ``pitch / ceil(pitch)`` (an integer number of samples per lenslet, centres on
+    sample centres) jumps from 1.0 to 0.91 px when a fitted pitch of 10.000 becomes 10.0001,
+    rescaling every disparity by 10 % (measured on the synthesiser: 0.271 px instead of 0.297 px
+    for a pitch-10.0 camera whose fit came out a hair above 10); the tolerance keeps such a
+    pitch at 10 samples of 1.00001 px.
+    """
+    return float(pitch_px) / max(1, math.ceil(float(pitch_px) - PITCH_ROUNDING_TOLERANCE_PX))
 
 
 class GridFitError(LightFieldError):
@@ -253,16 +271,17 @@ def _peaks(grey: np.ndarray, pitch: float) -> np.ndarray:
     mask[:border] = mask[-border:] = False
     mask[:, :border] = mask[:, -border:] = False
     ys, xs = np.nonzero(mask)
-    radius = int(math.floor(0.45 * pitch))
-    oy, ox = np.mgrid[-radius:radius + 1, -radius:radius + 1]
-    disc = (oy ** 2 + ox ** 2) <= (0.45 * pitch) ** 2
-    oy, ox = oy[disc], ox[disc]
-    values = smooth[ys[:, None] + oy[None, :], xs[:, None] + ox[None, :]]
-    weights = np.maximum(values - 0.9 * smooth[ys, xs][:, None], 0.0)
-    total = weights.sum(axis=1)
-    keep = total > 0
-    cx = xs[keep] + (weights[keep] * ox).sum(axis=1) / total[keep]
-    cy = ys[keep] + (weights[keep] * oy).sum(axis=1) / total[keep]
+    # sub-pixel: a parabola through the log of the smoothed image at the maximum and its
+    # neighbours, separately in x and y (a Gaussian-like top is a parabola in the log)
+    log = np.log(np.maximum(smooth, 1e-6))
+    centre = log[ys, xs]
+    offsets = []
+    for minus, plus in ((log[ys, xs - 1], log[ys, xs + 1]), (log[ys - 1, xs], log[ys + 1, xs])):
+        curvature = minus - 2.0 * centre + plus
+        safe = np.where(curvature < 0, curvature, -1.0)
+        offsets.append(np.where(curvature < 0, np.clip(0.5 * (minus - plus) / safe, -0.5, 0.5), 0.0))
+    cx = xs + offsets[0]
+    cy = ys + offsets[1]
     return np.stack([cx, cy], axis=1)
 
 

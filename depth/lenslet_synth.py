@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from depth.demosaic import PHASE_CHANNELS, bayer_channels
-from depth.lenslet_grid import LensletGrid
+from depth.lenslet_grid import LensletGrid, default_angular_step
 
 __all__ = ["SynthCamera", "SyntheticRaw", "synthesise_raw", "textured_lightfield", "lytro_metadata",
            "synthetic_lfp", "write_white_folder"]
@@ -49,7 +49,7 @@ class SynthCamera:
     rotation_rad: float = 2.3e-3
     offset_xy: tuple[float, float] = (0.31, -0.27)  # of the centre lenslet from the sensor centre, px
     row_ratio: float = math.sqrt(3.0) / 2.0        # row spacing / pitch
-    angular_step_px: float | None = None           # default pitch / ceil(pitch)
+    angular_step_px: float | None = None           # default: the decoder's default_angular_step
     disc_radius: float = 0.5                        # lenslet image radius, pitches
     vignetting: float = 0.35                        # brightness lost at the sensor corners
     bayer: str = "BGGR"
@@ -61,7 +61,7 @@ class SynthCamera:
 
     @property
     def step_px(self) -> float:
-        return self.angular_step_px or self.pitch_px / math.ceil(self.pitch_px)
+        return self.angular_step_px or default_angular_step(self.pitch_px)
 
     def grid(self) -> LensletGrid:
         """The true lenslet lattice."""

@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench-servo": ("bench_servo", "benchmark the servo tick (compute time) and real-time pacing"),
     "devices": ("devices", "list connected haptic devices (serial ports, HID) and how to open them"),
     "view": ("view", "the skin in 3D with stylus, proxy and force: live (device or mouse stylus) or a replayed trace"),
+    "calibrate": ("calibrate", "field-curvature calibration (Eq. 4) from a checkerboard light field"),
 }
 
 RUN_MODULE = "run"

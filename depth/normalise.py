@@ -15,7 +15,7 @@ import numpy as np
 
 from depth.lightfield import LightField
 
-__all__ = ["METHODS", "normalise_views", "normalise_lightfield", "identity"]
+__all__ = ["METHODS", "DEFAULT_METHOD", "normalise_views", "normalise_lightfield", "identity"]
 
 
 def identity(views: np.ndarray, **options: Any) -> np.ndarray:
@@ -26,7 +26,17 @@ def identity(views: np.ndarray, **options: Any) -> np.ndarray:
 #: method name -> "module:function"
 METHODS: dict[str, str] = {
     "identity": "depth.normalise:identity",
+    "fusion": "depth.fusion:fusion_views",  # Sec. 3.2: CGAN + reflectance (bundled weights)
+    "cgan": "depth.cgan:cgan_views",
+    "reflectance": "depth.illumination:reflectance_views",
+    "tan-triggs": "depth.illumination:tan_triggs_views",
+    "clahe": "depth.illumination:clahe_views",
+    "shen": "depth.illumination:shen_views",
+    "cidre": "depth.illumination:cidre_views",
 }
+
+#: The method used when none is named: the paper's CGAN + reflectance fusion.
+DEFAULT_METHOD = "fusion"
 
 
 def _method(name: str) -> Callable[..., np.ndarray]:
@@ -36,18 +46,20 @@ def _method(name: str) -> Callable[..., np.ndarray]:
     return getattr(importlib.import_module(module_name), func_name)
 
 
-def normalise_views(views: np.ndarray, method: str = "identity", **options: Any) -> np.ndarray:
+def normalise_views(views: np.ndarray, method: str = DEFAULT_METHOD, **options: Any) -> np.ndarray:
     """Apply ``method`` to views (N, H, W, 3) float32 in [0, 1]; returns the same shape."""
     views = np.asarray(views, dtype=np.float32)
     if views.ndim != 4 or views.shape[-1] != 3:
         raise ValueError(f"views must have shape (N, H, W, 3), got {views.shape}")
+    if not np.all(np.isfinite(views)):
+        raise ValueError("views contain NaN or infinite values")
     out = np.asarray(_method(method)(views, **options), dtype=np.float32)
     if out.shape != views.shape:
         raise RuntimeError(f"normalisation {method!r} changed the shape {views.shape} -> {out.shape}")
     return np.clip(out, 0.0, 1.0)
 
 
-def normalise_lightfield(lf: LightField, method: str = "identity", **options: Any) -> LightField:
+def normalise_lightfield(lf: LightField, method: str = DEFAULT_METHOD, **options: Any) -> LightField:
     """Return a new light field whose every view went through ``method``."""
     if method == "identity":
         return lf

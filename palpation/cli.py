@@ -15,6 +15,9 @@ from typing import Sequence
 
 #: command name -> (module under palpation.commands, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
+    "normalise": ("normalise", "illumination-normalise one image (8/16-bit PNG/TIFF; default: CGAN + reflectance fusion)"),
+    "train-cgan": ("train_cgan", "train the pix2pix illumination generator (synthetic or real pairs)"),
+    "eval-illumination": ("eval_illumination", "the paper's Table 1: SSIM/PSNR/MSE of every illumination method"),
 }
 
 RUN_MODULE = "run"

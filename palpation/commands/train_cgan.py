@@ -1,0 +1,59 @@
+"""``palpate train-cgan``: train the pix2pix generator (Sec. 3.1 of Ko et al. 2018).
+
+Synthetic pairs from ``depth.skin_images`` by default, or real pairs with ``--pairs DIR``
+(``DIR/input/*`` + ``DIR/reference/*``).  Progress on stderr, validation every ``--val-every``
+steps, checkpoints in ``--out``, ``--resume`` after an interruption, early stopping; the best
+generator and its model card end up in ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default="runs/cgan", help="output folder (checkpoint, generator.pt, model card)")
+    parser.add_argument("--steps", type=int, default=4000)
+    parser.add_argument("--batch-size", type=int, default=8)
+    parser.add_argument("--crop", type=int, default=128, help="training crop size, a multiple of 2**depth")
+    parser.add_argument("--n-train", type=int, default=1200, help="synthetic training pairs")
+    parser.add_argument("--n-val", type=int, default=48)
+    parser.add_argument("--n-test", type=int, default=64, help="held-out pairs scored once for the model card")
+    parser.add_argument("--pairs", default=None, help="folder of real pairs (input/ + reference/)")
+    parser.add_argument("--val-every", type=int, default=200)
+    parser.add_argument("--checkpoint-every", type=int, default=200)
+    parser.add_argument("--patience", type=int, default=8, help="validations without PSNR gain before stopping")
+    parser.add_argument("--l1-weight", type=float, default=100.0)
+    parser.add_argument("--lr", type=float, default=2e-4)
+    parser.add_argument("--base-width", type=int, default=16)
+    parser.add_argument("--max-width", type=int, default=96)
+    parser.add_argument("--depth", type=int, default=6)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import sys
+
+    from depth.cgan import GeneratorConfig
+    from depth.cgan_train import TrainConfig, train_cgan
+
+    config = TrainConfig(
+        out_dir=args.out, steps=args.steps, batch_size=args.batch_size, crop=args.crop, n_train=args.n_train,
+        n_val=args.n_val, n_test=args.n_test if not args.pairs else 0, pairs_folder=args.pairs,
+        val_every=args.val_every, checkpoint_every=args.checkpoint_every, patience=args.patience,
+        l1_weight=args.l1_weight, lr=args.lr, seed=args.seed, threads=args.threads, resume=args.resume,
+        progress=not args.quiet,
+        generator=GeneratorConfig(base_width=args.base_width, max_width=args.max_width, depth=args.depth),
+    )
+
+    def log(line: str) -> None:
+        print(line, file=sys.stderr if not line.startswith("{") else sys.stdout, flush=True)
+
+    result = train_cgan(config, log=log)
+    print(json.dumps({"weights": str(result.weights_path), "card": str(result.card_path), "steps": result.steps_done,
+                      "best_val": result.best_val, "test": result.test, "stopped_early": result.stopped_early}))
+    return 0

@@ -1,0 +1,119 @@
+"""pix2pix generator/discriminator, training, checkpoints and the weights file format."""
+
+import pickle
+
+import numpy as np
+import pytest
+import torch
+
+from depth.cgan import (CGANWeightsError, GeneratorConfig, PatchDiscriminator, UNetGenerator, init_weights,
+                        load_generator, run_generator, save_generator)
+from depth.cgan_train import small_config, train_cgan
+from depth.skin_images import make_pairs, split_seeds, stack_pairs
+
+TINY = GeneratorConfig(base_width=4, max_width=8, depth=3, dropout_blocks=1)
+
+
+@pytest.fixture(scope="module")
+def tiny_data():
+    shape = (32, 32)
+    return {"train": stack_pairs(make_pairs(split_seeds("train", 8), shape)),
+            "val": stack_pairs(make_pairs(split_seeds("val", 4), shape))}
+
+
+def _tiny_model(seed=0):
+    torch.manual_seed(seed)
+    g = UNetGenerator(TINY)
+    init_weights(g)
+    return g.eval()
+
+
+def test_patchgan_has_a_70px_receptive_field():
+    d = PatchDiscriminator().eval()  # eval: batch norm must not couple all pixels
+    x = torch.zeros(1, 3, 128, 128, requires_grad=True)
+    out = d(x, torch.zeros(1, 3, 128, 128))
+    out[0, 0, out.shape[2] // 2, out.shape[3] // 2].backward()
+    rows = torch.nonzero(x.grad[0].abs().sum(0).sum(1)).ravel()
+    assert int(rows.max() - rows.min() + 1) == 70
+
+
+def test_inference_any_size_batch_independent_and_threads_kept(rng):
+    g = _tiny_model()
+    views = rng.uniform(0, 1, (3, 37, 53, 3)).astype(np.float32)
+    torch.set_num_threads(1)
+    out = run_generator(g, views, batch_size=2)
+    assert torch.get_num_threads() == 1
+    assert out.shape == views.shape and 0 <= out.min() and out.max() <= 1
+    one = run_generator(g, views[1:2], batch_size=1)
+    assert np.allclose(out[1], one[0], atol=1e-6)  # eval mode: a view's output ignores its batch
+    assert np.array_equal(run_generator(g, views), run_generator(g, views))
+
+
+def test_tiny_cgan_trains_its_loss_drops_and_is_deterministic(tmp_path, tiny_data):
+    cfg = small_config(out_dir=str(tmp_path / "a"), steps=30, val_every=10, checkpoint_every=10,
+                       generator=TINY, patience=100)
+    res = train_cgan(cfg, data=tiny_data)
+    l1 = [h["loss_l1"] for h in res.history]
+    assert l1[-1] < l1[0]
+    assert res.weights_path.is_file() and res.card_path.is_file()
+    g1 = load_generator(res.weights_path, expected=TINY)
+    res2 = train_cgan(small_config(out_dir=str(tmp_path / "b"), steps=30, val_every=10, checkpoint_every=10,
+                                   generator=TINY, patience=100), data=tiny_data)
+    g2 = load_generator(res2.weights_path)
+    for (k, a), b in zip(g1.state_dict().items(), g2.state_dict().values()):
+        assert torch.equal(a, b), k
+
+
+def test_resume_continues_bit_for_bit(tmp_path, tiny_data):
+    def cfg(out, steps, resume=False):
+        return small_config(out_dir=str(out), steps=steps, val_every=5, checkpoint_every=5, generator=TINY,
+                            patience=100, resume=resume)
+
+    full = train_cgan(cfg(tmp_path / "full", 10), data=tiny_data)
+    train_cgan(cfg(tmp_path / "part", 5), data=tiny_data)
+    resumed = train_cgan(cfg(tmp_path / "part", 10, resume=True), data=tiny_data)
+    assert resumed.steps_done == 10
+    assert [h["loss_l1"] for h in resumed.history] == [h["loss_l1"] for h in full.history]
+
+
+def test_early_stopping_stops(tmp_path, tiny_data):
+    res = train_cgan(small_config(out_dir=str(tmp_path), steps=200, val_every=2, checkpoint_every=50,
+                                  generator=TINY, patience=1, min_delta_db=100.0), data=tiny_data)
+    assert res.stopped_early and res.steps_done == 4
+
+
+def test_weights_round_trip_and_bad_files_get_clear_errors(tmp_path):
+    g = _tiny_model()
+    path = tmp_path / "g.pt"
+    save_generator(g, path, half=False)
+    g2 = load_generator(path)
+    for a, b in zip(g.state_dict().values(), g2.state_dict().values()):
+        assert torch.equal(a, b)
+    with pytest.raises(CGANWeightsError, match="differs from the expected"):
+        load_generator(path, expected=GeneratorConfig())
+    torch.save(g, tmp_path / "module.pt")  # a pickled nn.Module, not a state_dict
+    with pytest.raises(CGANWeightsError, match="pickled"):
+        load_generator(tmp_path / "module.pt")
+    torch.save(PatchDiscriminator().state_dict(), tmp_path / "other.pt")  # another network's weights
+    with pytest.raises(CGANWeightsError, match="not a generator"):
+        load_generator(tmp_path / "other.pt")
+    payload = torch.load(path, weights_only=True)
+    payload["config"]["base_width"] = 8  # architecture header that does not fit the tensors
+    torch.save(payload, tmp_path / "mismatch.pt")
+    with pytest.raises(CGANWeightsError, match="do not fit"):
+        load_generator(tmp_path / "mismatch.pt")
+    (tmp_path / "junk.pt").write_bytes(pickle.dumps({"a": 1}) + b"junk")
+    with pytest.raises(CGANWeightsError):
+        load_generator(tmp_path / "junk.pt")
+    with pytest.raises(CGANWeightsError, match="not found"):
+        load_generator(tmp_path / "missing.pt")
+
+
+def test_bad_views_are_rejected():
+    g = _tiny_model()
+    with pytest.raises(ValueError, match="shape"):
+        run_generator(g, np.zeros((1, 8, 8, 4), np.float32))
+    bad = np.zeros((1, 8, 8, 3), np.float32)
+    bad[0, 0, 0, 0] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        run_generator(g, bad)

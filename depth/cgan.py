@@ -199,8 +199,8 @@ def _read_payload(path: Path) -> dict:
             f"{path}: refused to load: it holds pickled Python objects, not a state_dict "
             f"(only weights saved by depth.cgan.save_generator are accepted): {str(exc).splitlines()[0]}"
         ) from None
-    except (RuntimeError, EOFError, OSError, ValueError) as exc:
-        raise CGANWeightsError(f"{path}: not a readable torch weights file ({exc})") from None
+    except Exception as exc:  # noqa: BLE001 - torch raises many types for corrupt files (struct.error, ...)
+        raise CGANWeightsError(f"{path}: not a readable torch weights file ({type(exc).__name__}: {exc})") from None
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise CGANWeightsError(
             f"{path}: not a generator saved by depth.cgan.save_generator (no {CHECKPOINT_FORMAT!r} header); "

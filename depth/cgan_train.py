@@ -6,6 +6,8 @@
   validation; the test seeds only for the model card's final numbers), or real pairs from a
   folder (``input/`` + ``reference/``, see :func:`depth.skin_images.load_pair_folder`), split
   90/10 into training and validation by name;
+* learning rate: constant, then (pix2pix's "linear" policy) decaying linearly to zero over the
+  last ``1 - decay_from`` of the steps;
 * every step: a batch of random crops with random flips / 90-degree rotations (applied to the
   input and the target alike); D on (input, target) vs (input, G(input)) with BCE-with-logits,
   then G with GAN loss + ``l1_weight`` * L1;
@@ -40,7 +42,7 @@ from depth.fileio import atomic_save_bytes, atomic_write
 from depth.image_metrics import batch_metrics
 from depth.skin_images import describe_generator, load_pair_folder, make_pairs, split_seeds, stack_pairs
 
-__all__ = ["TrainConfig", "TrainResult", "train_cgan", "load_dataset", "small_config", "write_model_card"]
+__all__ = ["TrainConfig", "TrainResult", "train_cgan", "load_dataset", "small_config", "write_model_card", "export_checkpoint"]
 
 
 @dataclass
@@ -59,12 +61,13 @@ class TrainConfig:
     beta1: float = 0.5
     beta2: float = 0.999
     l1_weight: float = 100.0
+    decay_from: float = 0.5  # fraction of ``steps`` after which lr decays linearly to 0 (pix2pix "linear")
     val_every: int = 200
     checkpoint_every: int = 200
     patience: int = 8
     min_delta_db: float = 0.02
     seed: int = 0
-    threads: int = 2
+    threads: int = 1  # measured: 1 thread is ~6x faster than 2 on a shared, loaded 2-core machine
     resume: bool = False
     progress: bool = True
     generator: GeneratorConfig = field(default_factory=GeneratorConfig)
@@ -122,6 +125,35 @@ def load_dataset(config: TrainConfig) -> dict[str, tuple[np.ndarray, np.ndarray]
         if count:
             data[split] = stack_pairs(make_pairs(split_seeds(split, count), shape, progress=config.progress))
     return data
+
+
+def _cached_dataset(config: TrainConfig, out: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """:func:`load_dataset`, cached in ``out/dataset.npz`` so that a resumed run skips rendering.
+
+    The cache is keyed by the generator versions and the data settings; inputs are stored as
+    8-bit levels (exactly what the camera model produces), targets as float32.
+    """
+    key = json.dumps({**describe_generator(), "crop": config.crop, "n": [config.n_train, config.n_val, config.n_test],
+                      "folder": config.pairs_folder}, sort_keys=True)
+    path = out / "dataset.npz"
+    if path.is_file():
+        with np.load(path) as z:
+            if str(z["key"]) == key:
+                return {split: (z[f"{split}_in"].astype(np.float32) / np.float32(255.0), z[f"{split}_ref"])
+                        for split in ("train", "val", "test") if f"{split}_in" in z}
+    data = load_dataset(config)
+    arrays = {"key": np.array(key)}
+    for split, (inp, ref) in data.items():
+        levels = np.round(inp * 255.0)
+        if not np.allclose(levels / 255.0, inp, atol=1e-6):  # real 16-bit pairs: do not cache lossy
+            return data
+        arrays[f"{split}_in"] = levels.astype(np.uint8)
+        arrays[f"{split}_ref"] = ref.astype(np.float32)
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    atomic_save_bytes(path, buf.getvalue())
+    return {split: (arrays[f"{split}_in"].astype(np.float32) / np.float32(255.0), arrays[f"{split}_ref"])
+            for split in data}
 
 
 def _augment(x: np.ndarray, y: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -183,7 +215,7 @@ def train_cgan(config: TrainConfig, data: dict[str, tuple[np.ndarray, np.ndarray
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     t_data = time.perf_counter()
-    data = data if data is not None else load_dataset(config)
+    data = data if data is not None else _cached_dataset(config, out)
     data_s = time.perf_counter() - t_data
     for split in ("train", "val"):
         if split not in data or len(data[split][0]) == 0:
@@ -237,6 +269,9 @@ def train_cgan(config: TrainConfig, data: dict[str, tuple[np.ndarray, np.ndarray
     t0 = time.perf_counter() - elapsed
     try:
         while step < config.steps and not stopped_early:
+            for opt in (opt_g, opt_d):
+                for group in opt.param_groups:
+                    group["lr"] = config.lr * _lr_factor(step, config)
             x, y = _batch(data["train"], rng, config.batch_size, config.crop)
             fake = g(x)
             opt_d.zero_grad(set_to_none=True)
@@ -301,6 +336,14 @@ def train_cgan(config: TrainConfig, data: dict[str, tuple[np.ndarray, np.ndarray
     return TrainResult(weights, card_path, step, best or {}, test, history, stopped_early)
 
 
+def _lr_factor(step: int, config: TrainConfig) -> float:
+    """pix2pix's linear policy: constant, then linearly to zero over the last part of training."""
+    start = config.decay_from * config.steps
+    if step < start:
+        return 1.0
+    return max(0.0, 1.0 - (step - start) / max(config.steps - start, 1.0))
+
+
 def _main_thread() -> bool:
     import threading
 
@@ -363,6 +406,30 @@ def write_model_card(card: dict[str, Any], out_dir: str | os.PathLike) -> Path:
     with atomic_write(out / "model_card.md", "w") as fh:
         fh.write("\n".join(lines) + "\n")
     return path
+
+
+def export_checkpoint(checkpoint: str | os.PathLike, out_dir: str | os.PathLike, config: TrainConfig | None = None,
+                      note: str = "exported from a checkpoint") -> Path:
+    """Write the best generator of a (possibly interrupted) run's checkpoint with its model card.
+
+    Used when a run is stopped before its end: the checkpoint holds the best validation
+    generator and the history.  No test metrics are computed here (they come from
+    ``palpate eval-illumination``).
+    """
+    ck = torch.load(checkpoint, map_location="cpu", weights_only=True)
+    cfg = config or TrainConfig()
+    gcfg = GeneratorConfig(**ck["generator_config"])
+    cfg = replace(cfg, generator=gcfg)
+    g = UNetGenerator(gcfg)
+    g.load_state_dict(ck["best_g"] if ck.get("best_g") else ck["g"])
+    history = json.loads(ck["history"])
+    best = json.loads(ck["best"]) if ck["best"] else None
+    card = _model_card(cfg, int(ck["step"]), float(ck["elapsed_s"]), 0.0, history, best, None, False, {})
+    card["note"] = note
+    out = Path(out_dir)
+    save_generator(g.eval(), out / "generator.pt", extra={"card": json.dumps(card)})
+    write_model_card(card, out)
+    return out / "generator.pt"
 
 
 def small_config(**overrides: Any) -> TrainConfig:

@@ -212,10 +212,12 @@ def scene_radiance(patch: SkinPatch, lighting: Lighting) -> np.ndarray:
     return radiance
 
 
-def camera(radiance: np.ndarray, lighting: Lighting, seed: int) -> np.ndarray:
+def camera(radiance: np.ndarray, lighting: Lighting, seed: int, noise_seed: int | None = None) -> np.ndarray:
     """The Lytro-grade camera: optics blur, vignetting, Poisson-Gaussian noise, tone curve, 8 bits.
 
-    ``seed`` draws the noise and the vignetting centre; returns float32 (H, W, 3) in [0, 1].
+    ``seed`` draws the vignetting centre (and the noise unless ``noise_seed`` is given: the
+    views of one light field share the vignetting but not the noise); returns float32
+    (H, W, 3) in [0, 1].
     """
     rng = np.random.default_rng([int(seed), 11])
     rows, cols = radiance.shape[:2]
@@ -224,7 +226,8 @@ def camera(radiance: np.ndarray, lighting: Lighting, seed: int) -> np.ndarray:
     cy, cx = 0.5 + rng.normal(0, 0.08), 0.5 + rng.normal(0, 0.08)
     r2 = ((yy - cy) ** 2 + (xx - cx) ** 2) / 0.5
     out = out * np.clip(1.0 - lighting.vignetting * r2, 0.05, 1.0)[..., None]
-    noisy = out + rng.standard_normal(out.shape) * np.sqrt(
+    noise_rng = rng if noise_seed is None else np.random.default_rng([int(noise_seed), 13])
+    noisy = out + noise_rng.standard_normal(out.shape) * np.sqrt(
         lighting.noise_gain * np.clip(out, 0, None) + lighting.read_noise**2)
     return (np.round(_tone(noisy) * 255.0) / 255.0).astype(np.float32)
 

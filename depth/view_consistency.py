@@ -47,7 +47,7 @@ def synthetic_view_row(seed: int, n_views: int = 5, disparity_px: float = 0.45,
     lighting = sample_lighting(seed)
     radiance = scene_radiance(patch, lighting)
     shifts = -disparity_px * (np.arange(n_views) - (n_views - 1) / 2)
-    views = [camera(np.clip(_shift(radiance, dx), 0, None), lighting, seed * 100 + k)[:, margin:-margin]
+    views = [camera(np.clip(_shift(radiance, dx), 0, None), lighting, seed, noise_seed=k)[:, margin:-margin]
              for k, dx in enumerate(shifts)]
     return np.stack(views), shifts
 

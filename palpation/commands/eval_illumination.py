@@ -16,7 +16,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--weights", default=None, help="generator weights (default: bundled)")
     parser.add_argument("--fusion-weight", type=float, default=None)
     parser.add_argument("--consistency-rows", type=int, default=4, help="view rows for the consistency metric")
-    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--choose-weight", action="store_true", help="pick the fusion weight on validation seeds")
     parser.add_argument("--quiet", action="store_true")
 

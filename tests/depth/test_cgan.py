@@ -117,3 +117,15 @@ def test_bad_views_are_rejected():
     bad[0, 0, 0, 0] = np.nan
     with pytest.raises(ValueError, match="NaN"):
         run_generator(g, bad)
+
+
+def test_dataset_cache_is_reused_exactly(tmp_path):
+    from depth.cgan_train import _cached_dataset
+
+    cfg = small_config(out_dir=str(tmp_path), n_train=2, n_val=1, n_test=0)
+    first = _cached_dataset(cfg, tmp_path)
+    assert (tmp_path / "dataset.npz").is_file()
+    second = _cached_dataset(cfg, tmp_path)
+    for split in first:
+        assert np.array_equal(first[split][0], second[split][0])
+        assert np.array_equal(first[split][1], second[split][1])

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from depth.fusion import fuse, match_moments
 from depth.lightfield import LightField
@@ -54,14 +55,15 @@ def test_bad_views_get_clear_errors(rng):
 
 def test_view_consistency_flags_invented_texture_and_passes_the_cgan():
     views, shifts = synthetic_view_row(2_099_000, n_views=3, shape=(64, 64))
-    base = view_inconsistency(lambda v: v, views, shifts)
+    base = view_inconsistency(lambda v: v, views, shifts)  # the sensor noise of the input
+    cgan = view_inconsistency(lambda v: normalise_views(v, "cgan"), views, shifts)
+    assert cgan["inconsistency"] < base["inconsistency"]
     noise = np.random.default_rng(0)
 
-    def inventing(v):  # a method that paints a different texture into every view
-        return np.clip(v + 0.04 * noise.standard_normal(v.shape), 0, 1)
+    def inventing(v):  # the CGAN plus a texture of 2 % that differs from view to view
+        extra = ndimage.gaussian_filter(noise.standard_normal(v.shape), (0, 1, 1, 0))
+        return np.clip(normalise_views(v, "cgan") + 0.02 * extra / extra.std(), 0, 1)
 
     bad = view_inconsistency(inventing, views, shifts)
-    assert bad["inconsistency"] > 2 * base["inconsistency"]
-    cgan = view_inconsistency(lambda v: normalise_views(v, "cgan"), views, shifts)
-    assert cgan["relative"] < 1.2 * base["relative"]
-    assert cgan["relative"] < 0.5 * bad["relative"]
+    assert bad["inconsistency"] > 1.5 * cgan["inconsistency"]
+    assert bad["relative"] > cgan["relative"]

@@ -256,7 +256,10 @@ def train_cgan(config: TrainConfig, data: dict[str, tuple[np.ndarray, np.ndarray
     def on_term(signum, frame):  # noqa: ARG001 - signal handler signature
         interrupted["flag"] = True
 
-    old_handler = signal.signal(signal.SIGTERM, on_term) if _main_thread() else None
+    # SIGTERM and Ctrl-C (SIGINT) stop at the end of the current step, so the checkpoint is
+    # always of a whole step.
+    old_handlers = ({sig: signal.signal(sig, on_term) for sig in (signal.SIGTERM, signal.SIGINT)}
+                    if _main_thread() else {})
     g.train()
     d.train()
     stopped_early = False
@@ -298,15 +301,15 @@ def train_cgan(config: TrainConfig, data: dict[str, tuple[np.ndarray, np.ndarray
                 entry = {"step": step, "time_s": round(elapsed, 1), "loss_d": float(mean[0]), "loss_g_gan": float(mean[1]),
                          "loss_l1": float(mean[2]), **{f"val_{k}": v for k, v in val.items()}}
                 history.append(entry)
-                log(json.dumps(entry))
                 if best is None or val["psnr"] > best["psnr"] + config.min_delta_db:
                     best, bad_vals = dict(val, step=step), 0
                     best_state = {k: v.detach().clone() for k, v in g.state_dict().items()}
                 else:
                     bad_vals += 1
-                    if bad_vals >= config.patience:
-                        stopped_early = True
-                        log(f"early stop at step {step}: no validation PSNR gain for {bad_vals} validations")
+                    stopped_early = bad_vals >= config.patience
+                log(json.dumps(entry))
+                if stopped_early:
+                    log(f"early stop at step {step}: no validation PSNR gain for {bad_vals} validations")
             if step % config.checkpoint_every == 0 or interrupted["flag"]:
                 elapsed = time.perf_counter() - t0
                 save_checkpoint()
@@ -320,8 +323,8 @@ def train_cgan(config: TrainConfig, data: dict[str, tuple[np.ndarray, np.ndarray
     finally:
         if bar is not None:
             bar.close()
-        if old_handler is not None:
-            signal.signal(signal.SIGTERM, old_handler)
+        for sig, handler in old_handlers.items():
+            signal.signal(sig, handler)
     elapsed = time.perf_counter() - t0
     save_checkpoint()
     if best_state is not None:

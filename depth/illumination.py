@@ -315,7 +315,7 @@ def cidre(values: np.ndarray, n_quantiles: int = 9, window_px: int = 31, smooth_
         stack = np.percentile(vals, pct, axis=0)  # (K, H, W) per-pixel quantiles across views
     else:
         mean_img = vals.mean(axis=0)
-        f = 4 if min(mean_img.shape) >= 64 else 1  # local percentiles on a 4x smaller image
+        f = 4 if min(mean_img.shape) >= 32 else 1  # local percentiles on a 4x smaller image
         small = ndimage.zoom(mean_img, 1 / f, order=1) if f > 1 else mean_img
         win = max(3, window_px // f)
         stack_small = [ndimage.percentile_filter(small, p, size=win, mode="reflect") for p in pct]

@@ -64,16 +64,26 @@ def test_tiny_cgan_trains_its_loss_drops_and_is_deterministic(tmp_path, tiny_dat
         assert torch.equal(a, b), k
 
 
-def test_resume_continues_bit_for_bit(tmp_path, tiny_data):
-    def cfg(out, steps, resume=False):
-        return small_config(out_dir=str(out), steps=steps, val_every=5, checkpoint_every=5, generator=TINY,
+def test_resume_after_an_interruption_continues_bit_for_bit(tmp_path, tiny_data):
+    def cfg(out, resume=False):
+        return small_config(out_dir=str(out), steps=10, val_every=5, checkpoint_every=5, generator=TINY,
                             patience=100, resume=resume)
 
-    full = train_cgan(cfg(tmp_path / "full", 10), data=tiny_data)
-    train_cgan(cfg(tmp_path / "part", 5), data=tiny_data)
-    resumed = train_cgan(cfg(tmp_path / "part", 10, resume=True), data=tiny_data)
+    full = train_cgan(cfg(tmp_path / "full"), data=tiny_data)
+
+    def interrupt(line):  # Ctrl-C right after the first validation
+        if line.startswith("{"):
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train_cgan(cfg(tmp_path / "part"), data=tiny_data, log=interrupt)
+    assert (tmp_path / "part" / "checkpoint.pt").is_file()
+    resumed = train_cgan(cfg(tmp_path / "part", resume=True), data=tiny_data)
     assert resumed.steps_done == 10
     assert [h["loss_l1"] for h in resumed.history] == [h["loss_l1"] for h in full.history]
+    a, b = load_generator(full.weights_path), load_generator(resumed.weights_path)
+    for x, y in zip(a.state_dict().values(), b.state_dict().values()):
+        assert torch.equal(x, y)
 
 
 def test_early_stopping_stops(tmp_path, tiny_data):

@@ -25,7 +25,7 @@ from depth.illumination import check_views, reflectance_views
 __all__ = ["DEFAULT_FUSION_WEIGHT", "match_moments", "fuse", "fusion_views"]
 
 #: CGAN weight w of the fusion (validation-chosen; see module docstring).
-DEFAULT_FUSION_WEIGHT = 0.9
+DEFAULT_FUSION_WEIGHT = 0.8
 
 
 def match_moments(image: np.ndarray, like: np.ndarray) -> np.ndarray:

@@ -119,6 +119,9 @@ def evaluate_methods(n_test: int = 64, shape: tuple[int, int] = (160, 160), weig
         for ci, (bright, elev) in enumerate(CONDITIONS):
             row[f"{bright}/{elev}"] = _summary(m, conditions == ci)
         table[label] = row
+    # The fusion reuses the CGAN and reflectance outputs computed for their own rows: its cost
+    # is theirs plus the blend.
+    timing["CGAN + reflectance (fusion)"] += timing["CGAN"] + timing["reflectance (Eq. 3)"]
     ours = table["CGAN + reflectance (fusion)"]["all"]
     gains = {b: {"psnr_gain_pct": 100 * (ours["psnr"] / table[b]["all"]["psnr"] - 1),
                  "mse_drop_pct": 100 * (1 - ours["mse"] / table[b]["all"]["mse"])} for b in _BASELINES}

@@ -48,9 +48,8 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 from scipy import ndimage
@@ -61,7 +60,7 @@ from depth.skin_model import SKIN_MODEL_VERSION, SkinParameters, SkinPatch, gene
 __all__ = [
     "SKIN_IMAGES_VERSION", "SPLIT_SEEDS", "CONDITIONS", "Lighting", "SkinPair", "PairFolderError",
     "sample_lighting", "scene_radiance", "camera", "skin_for_seed", "render_input", "render_target", "make_pair", "make_pairs",
-    "load_pair_folder", "split_seeds",
+    "load_pair_folder", "split_seeds", "stack_pairs", "describe_generator",
 ]
 
 #: Version of the image model; recorded in every model card.
@@ -342,22 +341,7 @@ def load_pair_folder(folder: str | os.PathLike) -> list[SkinPair]:
     return pairs
 
 
-def iter_crops(pair: SkinPair, size: int, rng: np.random.Generator, count: int) -> Iterator[tuple[np.ndarray, np.ndarray]]:
-    """``count`` random aligned ``size`` x ``size`` crops of a (real, larger) pair."""
-    rows, cols = pair.input.shape[:2]
-    if rows < size or cols < size:
-        raise ValueError(f"pair {pair.name!r} of {rows}x{cols} is smaller than the crop size {size}")
-    for _ in range(count):
-        y, x = int(rng.integers(0, rows - size + 1)), int(rng.integers(0, cols - size + 1))
-        yield pair.input[y:y + size, x:x + size], pair.target[y:y + size, x:x + size]
-
-
 def describe_generator() -> dict:
     """Versions and split seeds, for model cards."""
     return {"skin_images_version": SKIN_IMAGES_VERSION, "skin_model_version": SKIN_MODEL_VERSION,
             "split_seeds": {k: list(v) for k, v in SPLIT_SEEDS.items()}}
-
-
-def lighting_dict(lighting: Lighting) -> dict:
-    """JSON-friendly form of a :class:`Lighting`."""
-    return asdict(lighting)

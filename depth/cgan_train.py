@@ -391,6 +391,7 @@ def write_model_card(card: dict[str, Any], out_dir: str | os.PathLike) -> Path:
     g = card["generator_config"]
     lines = [
         "# Model card: illumination-insensitive skin generator (pix2pix)", "",
+        *([f"- Note: {card['note']}"] if card.get("note") else []),
         f"- Architecture: U-Net, depth {g['depth']}, widths {g['base_width']}..{g['max_width']}, "
         f"dropout in {g['dropout_blocks']} inner decoder blocks; PatchGAN D {card['discriminator_config']}",
         f"- Data: {card['data']}",

@@ -179,7 +179,7 @@ def format_markdown(result: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _figure(result: dict[str, Any], path: Path, per_condition: int = 2) -> None:
+def _figure(result: dict[str, Any], path: Path, per_condition: int = 2, dpi: int = 60) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -207,7 +207,7 @@ def _figure(result: dict[str, Any], path: Path, per_condition: int = 2) -> None:
     from depth.fileio import atomic_save_bytes
 
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
+    fig.savefig(buf, format="png", dpi=dpi)
     plt.close(fig)
     atomic_save_bytes(path, buf.getvalue())
 

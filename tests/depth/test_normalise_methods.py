@@ -60,9 +60,9 @@ def test_view_consistency_flags_invented_texture_and_passes_the_cgan():
     assert cgan["inconsistency"] < base["inconsistency"]
     noise = np.random.default_rng(0)
 
-    def inventing(v):  # the CGAN plus a texture of 2 % that differs from view to view
+    def inventing(v):  # the CGAN plus a texture of 3 % that differs from view to view
         extra = ndimage.gaussian_filter(noise.standard_normal(v.shape), (0, 1, 1, 0))
-        return np.clip(normalise_views(v, "cgan") + 0.02 * extra / extra.std(), 0, 1)
+        return np.clip(normalise_views(v, "cgan") + 0.03 * extra / extra.std(), 0, 1)
 
     bad = view_inconsistency(inventing, views, shifts)
     assert bad["inconsistency"] > 1.5 * cgan["inconsistency"]

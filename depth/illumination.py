@@ -154,7 +154,10 @@ def intrinsic_decomposition(value: np.ndarray, lambda_r: float = 0.01, lambda_l:
         Outer iterations at most, and the stopping tolerance on the relative change of r and l
         (Fu: 15 and 1e-3).
     inner, cg_iterations : int
-        Bregman sweeps of each r-step, and conjugate-gradient steps of each l-step.
+        Bregman sweeps of each r-step and conjugate-gradient steps of each l-step (warm-started
+        from the previous l).  Cheaper settings stop early on the tolerance before the energy
+        is low: on a 384 px view (1, 3) reaches E = 8.8e-4 in 0.66 s, (3, 10) 7.7e-4 in 1.2 s
+        (40 iterations: 7.3e-4).
     init_sigma_px : float
         Initial illumination: Gaussian-smoothed upper envelope of s (max filter of 2 sigma).
 

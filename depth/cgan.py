@@ -192,8 +192,12 @@ def _read_payload(path: Path) -> dict:
 
     if not path.is_file():
         raise CGANWeightsError(f"CGAN weights file not found: {path}")
+    import warnings
+
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # torch's note on foreign pickle protocols
+            payload = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
         raise CGANWeightsError(
             f"{path}: refused to load: it holds pickled Python objects, not a state_dict "

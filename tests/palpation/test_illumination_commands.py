@@ -69,3 +69,20 @@ def test_eval_illumination_writes_table_json_and_figure(tmp_path, capsys):
     assert set(data["table"]) >= {"input", "Tan-Triggs", "CIDRE", "Shen", "Zuiderveld (CLAHE)", "CGAN"}
     assert "dim/low" in data["table"]["CGAN"] and "relative" in data["view_consistency"]["CGAN"]
     assert (out / "fig9.png").stat().st_size > 1000
+
+
+def test_train_cgan_on_real_pairs_writes_weights_and_card(tmp_path, capsys):
+    rng = np.random.default_rng(3)
+    for sub in ("input", "reference"):
+        (tmp_path / "pairs" / sub).mkdir(parents=True)
+    for name in ("a", "b"):
+        img = (rng.uniform(0, 1, (64, 64, 3)) * 255).astype(np.uint8)
+        cv2.imwrite(str(tmp_path / "pairs" / "input" / f"{name}.png"), img)
+        cv2.imwrite(str(tmp_path / "pairs" / "reference" / f"{name}.png"), 255 - img)
+    out = tmp_path / "run"
+    assert main(["train-cgan", "--pairs", str(tmp_path / "pairs"), "--out", str(out), "--steps", "4", "--crop", "32",
+                 "--batch-size", "2", "--base-width", "4", "--max-width", "8", "--depth", "3", "--val-every", "2",
+                 "--checkpoint-every", "2", "--quiet"]) == 0
+    card = json.loads((out / "model_card.json").read_text())
+    assert card["data"]["source"] == "real pairs" and card["steps_done"] == 4 and card["sizes"]["train"] == 7
+    assert (out / "generator.pt").is_file()

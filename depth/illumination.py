@@ -164,7 +164,8 @@ def intrinsic_decomposition(value: np.ndarray, lambda_r: float = 0.01, lambda_l:
     Returns
     -------
     Decomposition
-        ``r <= 0``, ``l >= s`` hold exactly on return; ``energy[k]`` is E after iteration k
+        ``r = s - l`` (the paper's ``R = exp(log S - log L)``: the TV-regularised iterate only
+        steers ``l``), so ``r <= 0`` and ``l >= s`` hold exactly on return; ``energy[k]`` is E after iteration k
         evaluated with the weights that iteration used (weights are lagged one iteration, as
         in Fu et al.; a block step that would raise E for the current weights is rejected).
     """
@@ -223,7 +224,9 @@ def intrinsic_decomposition(value: np.ndarray, lambda_r: float = 0.01, lambda_l:
         change = (np.linalg.norm(r - r_old) + np.linalg.norm(l - l_old)) / (np.linalg.norm(s) + 1e-12)
         if change < tol:
             break
-    r = np.minimum(s - l, 0.0)  # the fidelity's minimiser given l, within the constraint
+    # Sec. 3.2: "R = exp(log S - log L), rather than directly estimating" - the directly
+    # estimated r is too smooth, so the returned r is s - l (<= 0 since l >= s).
+    r = np.minimum(s - l, 0.0)
     return Decomposition(r=r, l=l, s=s, energy=energy, energy_start=energy_start, iterations=done)
 
 

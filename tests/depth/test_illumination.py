@@ -23,7 +23,7 @@ def test_decomposition_energy_decreases_and_constraints_hold():
     assert all(after <= start + 1e-15 for after, start in zip(d.energy[1:], d.energy_start))
     assert np.all(d.r <= 0.0)
     assert np.all(d.l >= d.s - 1e-12)
-    assert np.allclose(d.r + d.l, d.s, atol=1e-9) or np.all(d.r + d.l >= d.s - 1e-9)
+    assert np.allclose(d.r + d.l, d.s, atol=1e-9)  # R = exp(log S - log L), Sec. 3.2
 
 
 def test_decomposition_recovers_the_reflectance_ratio_under_a_ramp():

@@ -259,10 +259,23 @@ def _weighted_smooth(t: np.ndarray, weight: np.ndarray, lap: np.ndarray, x0: np.
     return x
 
 
-def reflectance_views(views: np.ndarray, **options) -> np.ndarray:
-    """The ``"reflectance"`` method: each view's V replaced by its reflectance ``exp(r)``."""
+def reflectance_views(views: np.ndarray, shared_illumination: bool = False, **options) -> np.ndarray:
+    """The ``"reflectance"`` method: each view's V replaced by its reflectance ``exp(r)``.
+
+    ``shared_illumination`` (for the views of one light field, which see the same smooth
+    lighting up to sub-pixel shifts): decompose only the middle view (the centre view of a
+    flattened U x V grid) and use its illumination for every view, ``l_k = max(l_c, s_k)`` so
+    that ``l >= s`` still holds; one decomposition instead of U x V, and the same illumination
+    for all views.  ``options`` go to :func:`intrinsic_decomposition`.
+    """
     views = check_views(views)
-    new_v = np.stack([intrinsic_decomposition(v.max(axis=-1), **options).reflectance for v in views])
+    value = views.max(axis=-1)
+    if shared_illumination and len(views) > 1:
+        l_centre = intrinsic_decomposition(value[len(views) // 2], **options).l
+        s = np.log(np.clip(value.astype(np.float64), _EPS, 1.0))
+        new_v = np.exp(s - np.maximum(l_centre[None], s))
+    else:
+        new_v = np.stack([intrinsic_decomposition(v, **options).reflectance for v in value])
     return on_value_channel(views, new_v.astype(np.float32))
 
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from depth.lightfield import LightField
 
-__all__ = ["METHODS", "DEFAULT_METHOD", "normalise_views", "normalise_lightfield", "identity"]
+__all__ = ["METHODS", "DEFAULT_METHOD", "LIGHTFIELD_OPTIONS", "normalise_views", "normalise_lightfield", "identity"]
 
 
 def identity(views: np.ndarray, **options: Any) -> np.ndarray:
@@ -37,6 +37,14 @@ METHODS: dict[str, str] = {
 
 #: The method used when none is named: the paper's CGAN + reflectance fusion.
 DEFAULT_METHOD = "fusion"
+
+#: Options :func:`normalise_lightfield` adds (the caller's win): the views of one light field
+#: share their illumination, so the decomposition runs once, on the centre view.
+LIGHTFIELD_OPTIONS: dict[str, dict[str, Any]] = {
+    "reflectance": {"shared_illumination": True},
+    "fusion": {"decomposition": {"shared_illumination": True}},
+    "cidre": {"shared": True},
+}
 
 
 def _method(name: str) -> Callable[..., np.ndarray]:
@@ -64,6 +72,7 @@ def normalise_lightfield(lf: LightField, method: str = DEFAULT_METHOD, **options
     if method == "identity":
         return lf
     u, v, h, w, c = lf.views.shape
+    options = {**LIGHTFIELD_OPTIONS.get(method, {}), **options}
     out = normalise_views(lf.views.reshape(u * v, h, w, c), method, **options).reshape(u, v, h, w, c)
     meta = dict(lf.metadata, normalisation=method)
     return LightField(views=out, metadata=meta, ground_truth=lf.ground_truth, validity=lf.validity)

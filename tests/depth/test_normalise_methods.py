@@ -67,3 +67,16 @@ def test_view_consistency_flags_invented_texture_and_passes_the_cgan():
     bad = view_inconsistency(inventing, views, shifts)
     assert bad["inconsistency"] > 1.5 * cgan["inconsistency"]
     assert bad["relative"] > cgan["relative"]
+
+
+def test_light_fields_share_one_decomposition_of_the_centre_view():
+    from depth.illumination import reflectance_views
+
+    views, _ = synthetic_view_row(2_099_001, n_views=3, shape=(48, 48))
+    shared = reflectance_views(views, shared_illumination=True)
+    separate = reflectance_views(views)
+    assert np.array_equal(shared[1], separate[1])  # the centre view is decomposed itself
+    assert np.abs(shared - separate).mean() * 255 < 10  # its illumination serves the others
+    lf = LightField(views=views.reshape(1, 3, 48, 48, 3))
+    out = normalise_lightfield(lf, "reflectance")
+    assert np.array_equal(out.views.reshape(shared.shape), shared)

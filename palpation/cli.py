@@ -19,6 +19,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "devices": ("devices", "list connected haptic devices (serial ports, HID) and how to open them"),
     "view": ("view", "the skin in 3D with stylus, proxy and force: live (device or mouse stylus) or a replayed trace"),
     "calibrate": ("calibrate", "field-curvature calibration (Eq. 4) from a checkerboard light field"),
+    "normalise": ("normalise", "illumination-normalise one image (8/16-bit PNG/TIFF; default: CGAN + reflectance fusion)"),
+    "train-cgan": ("train_cgan", "train the pix2pix illumination generator (synthetic or real pairs)"),
+    "eval-illumination": ("eval_illumination", "the paper's Table 1: SSIM/PSNR/MSE of every illumination method"),
 }
 
 RUN_MODULE = "run"

@@ -1,0 +1,393 @@
+"""Light field -> disparity -> heightfield: the only module that knows the order of the stages.
+
+``estimate(lightfield, config)`` runs (Sec. 3.4 of Ko et al. 2018, base method Jeon et al. 2015):
+
+=============  ===============================================================================
+normalise      illumination seam, ``depth.normalise.normalise_lightfield(lf, config.normalise)``
+value          HSV V channel of every view, bilateral-filtered (input of Eq. 9)
+cost           C_μ1 (Eq. 6) and C_μ2 (Eq. 9) with the phase shift of Eq. 5, then C_μ (Eq. 11)
+filter         guided filtering of each cost slice, reference view as guide
+confidence     WTA labels d_a and the inlier set ζ
+graph_cut      α-expansion on Eq. 12
+wmf            weighted median filter (only the Jeon-style baseline)
+subpixel       parabola fit around each label
+hole_fill      guided enhancement + Bradley threshold -> texture mask, hole filling (Sec. 3.4.2)
+heightfield    disparity (px) -> height (m)
+=============  ===============================================================================
+
+Every parameter is a field of :class:`DepthConfig` with its default and where it comes from.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import tracemalloc
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any, Callable
+
+import numpy as np
+
+from depth.cost import build_cost_volumes, combine_costs, cost_volume_bytes, label_disparities, value_channel
+from depth.heightfield import Heightfield
+from depth.lightfield import LightField
+from depth.normalise import normalise_lightfield
+from depth.optimize import (confident_labels, eq12_energy, filter_cost_volume, graph_cut, subpixel_refine,
+                            weighted_median_filter, winner_takes_all)
+from depth.refine import hole_fill, texture_mask
+
+__all__ = ["DepthConfig", "DepthError", "estimate", "PRESETS", "preset", "disparity_range",
+           "disparity_to_height", "DEFAULT_DISPARITY_RANGE", "DEFAULT_SPACING_M",
+           "DEFAULT_DEPTH_PER_DISPARITY_M", "STAGES"]
+
+#: Disparity range (px) for Lytro-class light fields without metadata (Jeon et al.: about ±1 px).
+DEFAULT_DISPARITY_RANGE = (-1.0, 1.0)
+#: Object-side pixel size assumed when the metadata has none (m): a first-generation Lytro at
+#: macro distance over a finger, as in :mod:`depth.synth_lightfield`.
+DEFAULT_SPACING_M = 30e-6
+#: Height per pixel of disparity assumed when unknown (m), same geometry.
+DEFAULT_DEPTH_PER_DISPARITY_M = 250e-6
+
+STAGES = ("normalise", "value", "cost", "filter", "confidence", "graph_cut", "wmf", "subpixel",
+          "hole_fill", "heightfield")
+
+
+class DepthError(ValueError):
+    """Input or configuration the depth pipeline cannot use; the message says which and why."""
+
+
+@dataclass(frozen=True)
+class DepthConfig:
+    """Every parameter of :func:`estimate` (pixels, costs in intensity units of [0, 1] views).
+
+    Defaults: the paper's where it states them (α_μ1 = 0.5, α_μ2 = 0.8, 25 labels, hole-filling
+    window 2), Jeon et al.'s where it is silent (τ1 = τ2 = 0.5, guided filter r = 5, ε = 1e-4),
+    and our own measured choices otherwise (marked "ours" - see the README).
+    """
+
+    # illumination seam
+    normalise: str = "identity"
+    normalise_options: dict[str, Any] = field(default_factory=dict)
+    auto_exposure: bool = True  # ours: stretch dark data (e.g. 12-bit in uint16) to [0, 1]
+    # labels (None: metadata disp_min/disp_max, else DEFAULT_DISPARITY_RANGE)
+    disp_min: float | None = None
+    disp_max: float | None = None
+    n_labels: int = 25  # paper: "d = 25"
+    # cost volumes (Eq. 5-11)
+    cost: str = "mu"  # "mu" (Eq. 11), "mu1" (Eq. 6 only), "jeon" (SAD + |∇| difference)
+    shift_method: str = "phase"  # Eq. 5; "cubic" / "linear" interpolation are faster
+    tau1: float = 0.5  # Jeon et al.
+    tau2: float = 0.5  # Jeon et al.
+    window_radius: int = 0  # W_l half-width; 0 = per pixel, the guided filter aggregates (ours)
+    alpha_mu1: float = 0.5  # paper
+    alpha_mu2: float = 0.8  # paper
+    alpha_mu: float = 0.5  # ours (the paper gives none)
+    bilateral_diameter: int = 5  # ours
+    bilateral_sigma_colour: float = 0.1  # ours
+    bilateral_sigma_space: float = 2.0  # ours
+    view_radius: int | None = None  # use views with max(|du|,|dv|) <= this (None: all)
+    fft_workers: int = 2
+    # cost-slice filtering
+    cost_filter: bool = True
+    filter_radius: int = 5  # Jeon et al.
+    filter_eps: float = 1e-4  # Jeon et al.
+    # Eq. 12
+    graph_cut: bool = True
+    confidence_quantile: float = 0.5  # ours: ζ = the more confident half
+    lambda1: float = 0.0005  # ours, cost units per label
+    lambda2: float = 0.0005  # ours, cost units per label
+    smooth_truncation: float | None = None  # paper: plain |d - d'|
+    gc_cycles: int = 2
+    # Jeon-style weighted median filter (baseline only)
+    weighted_median: bool = False
+    wmf_radius: int = 7
+    wmf_eps: float = 1e-3
+    # sub-label refinement
+    subpixel: bool = True
+    # Sec. 3.4.2
+    hole_filling: bool = True
+    enhance_radius: int = 4
+    enhance_eps: float = 1e-2
+    enhance_boost: float = 3.0
+    bradley_window: int | None = None  # None: width / 8 (Bradley & Roth)
+    bradley_t: float = 0.15  # Bradley & Roth
+    hole_window: int = 2  # paper: "window size = 2" (half-width, see depth.refine)
+    # heightfield
+    spacing_m: float | None = None  # None: metadata spacing_m, else DEFAULT_SPACING_M
+    depth_per_disparity_m: float | None = None  # None: metadata, else DEFAULT_DEPTH_PER_DISPARITY_M
+    curvature_calibration: str | None = None  # path of a depth.calibrate result, applied to disparity
+    # limits
+    max_memory_bytes: int = 4 * 1024**3
+
+    def __post_init__(self) -> None:
+        if self.cost not in ("mu", "mu1", "jeon"):
+            raise DepthError(f"DepthConfig.cost must be 'mu', 'mu1' or 'jeon', got {self.cost!r}")
+        if self.n_labels < 3:
+            raise DepthError(f"DepthConfig.n_labels must be at least 3, got {self.n_labels}")
+        if (self.disp_min is None) != (self.disp_max is None):
+            raise DepthError("DepthConfig.disp_min and disp_max must be given together")
+        if self.disp_min is not None and not self.disp_max > self.disp_min:
+            raise DepthError(f"disparity range [{self.disp_min}, {self.disp_max}] is empty")
+        for name in ("tau1", "tau2", "filter_eps", "enhance_eps", "wmf_eps"):
+            if not getattr(self, name) > 0:
+                raise DepthError(f"DepthConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("alpha_mu1", "alpha_mu2", "alpha_mu"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise DepthError(f"DepthConfig.{name} must lie in [0, 1], got {getattr(self, name)!r}")
+        for name in ("spacing_m", "depth_per_disparity_m"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise DepthError(f"DepthConfig.{name} must be a positive length in metres, got {value!r}")
+
+
+#: Configurations compared by ``depth.bench``.
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "wta_mu1": {"cost": "mu1", "cost_filter": False, "graph_cut": False, "subpixel": False,
+                "hole_filling": False},
+    "jeon": {"cost": "jeon", "n_labels": 100, "alpha_mu1": 0.5, "graph_cut": True,
+             "smooth_truncation": 4.0, "weighted_median": True, "hole_filling": False},
+}
+
+
+def preset(name: str, **overrides: Any) -> DepthConfig:
+    """A :class:`DepthConfig` for one of :data:`PRESETS`, with ``overrides``."""
+    if name not in PRESETS:
+        raise DepthError(f"unknown depth preset {name!r}; known: {', '.join(PRESETS)}")
+    return DepthConfig(**{**PRESETS[name], **overrides})
+
+
+def disparity_range(lf: LightField, config: DepthConfig) -> tuple[float, float]:
+    """(min, max) disparity in px: the config's, else the metadata's, else the Lytro default."""
+    if config.disp_min is not None:
+        return float(config.disp_min), float(config.disp_max)
+    meta = lf.metadata
+    if "disp_min" in meta and "disp_max" in meta:
+        lo, hi = float(meta["disp_min"]), float(meta["disp_max"])
+        if not hi > lo:
+            raise DepthError(f"metadata disparity range [{lo}, {hi}] is empty")
+        return lo, hi
+    return DEFAULT_DISPARITY_RANGE
+
+
+def _spacing(lf: LightField, config: DepthConfig) -> tuple[float, float]:
+    if config.spacing_m is not None:
+        return float(config.spacing_m), float(config.spacing_m)
+    value = lf.metadata.get("spacing_m")
+    if value is None:
+        return DEFAULT_SPACING_M, DEFAULT_SPACING_M
+    values = np.atleast_1d(np.asarray(value, dtype=np.float64)).ravel()
+    dy, dx = (values[0], values[0]) if values.size == 1 else (values[0], values[1])
+    return float(dy), float(dx)
+
+
+def disparity_to_height(disparity: np.ndarray, depth_per_disparity_m: float) -> np.ndarray:
+    """Heights (m, float32) from disparity (px): ``(d - min d) · depth_per_disparity_m``.
+
+    Larger disparity is nearer the camera (HCI convention), so it is higher skin; the lowest
+    point of the patch is at z = 0.
+    """
+    d = np.asarray(disparity, dtype=np.float64)
+    return ((d - d.min()) * depth_per_disparity_m).astype(np.float32)
+
+
+class _StageTimer:
+    """Times each stage and records its peak traced memory (tracemalloc) in ``diagnostics``."""
+
+    def __init__(self, diagnostics: dict[str, Any], progress: Callable[[str, float], None] | None,
+                 track_memory: bool) -> None:
+        self.stages: dict[str, dict[str, float]] = {}
+        diagnostics["stages"] = self.stages
+        self.progress = progress
+        self.track_memory = track_memory
+        self._started_tracing = False
+        if track_memory and not tracemalloc.is_tracing():
+            tracemalloc.start()
+            self._started_tracing = True
+
+    def run(self, name: str, func: Callable[[], Any]) -> Any:
+        if self.progress is not None:
+            self.progress(name, 0.0)
+        base = 0
+        if self.track_memory:
+            tracemalloc.reset_peak()
+            base = tracemalloc.get_traced_memory()[0]
+        start = time.perf_counter()
+        result = func()
+        elapsed = time.perf_counter() - start
+        entry = {"time_s": elapsed}
+        if self.track_memory:
+            current, peak = tracemalloc.get_traced_memory()
+            entry["peak_mib"] = (peak - base) / 2**20
+            entry["held_mib"] = current / 2**20
+        self.stages[name] = entry
+        if self.progress is not None:
+            self.progress(name, 1.0)
+        return result
+
+    def close(self) -> None:
+        if self._started_tracing:
+            tracemalloc.stop()
+
+
+def _check_input(lf: LightField, config: DepthConfig, n_labels: int) -> None:
+    if not isinstance(lf, LightField):
+        raise DepthError(f"estimate() needs a depth.lightfield.LightField, got {type(lf).__name__}")
+    u, v, h, w, _ = lf.views.shape
+    if u * v < 3:
+        raise DepthError(f"depth needs at least 3 views (a centre and two others), got {u}x{v}")
+    if h < 16 or w < 16:
+        raise DepthError(f"views of {h}x{w} px are too small for depth estimation (at least 16x16)")
+    need = cost_volume_bytes(n_labels, h, w) + 3 * lf.views.nbytes // max(u * v, 1) * 4
+    if need > config.max_memory_bytes:
+        raise DepthError(
+            f"depth estimation of {h}x{w} px views with {n_labels} labels needs about "
+            f"{need / 2**30:.1f} GiB (limit {config.max_memory_bytes / 2**30:.1f} GiB, "
+            f"DepthConfig.max_memory_bytes); crop the views or use fewer labels")
+
+
+def _auto_exposure(lf: LightField, diagnostics: dict[str, Any]) -> LightField:
+    """Stretch a dark light field (e.g. 12-bit data in uint16) so its 99.9th percentile is 0.9."""
+    top = float(np.percentile(lf.views[lf.centre_index], 99.9))
+    if top >= 0.5 or top <= 0:
+        return lf
+    gain = 0.9 / top
+    diagnostics["exposure_gain"] = gain
+    views = np.clip(lf.views * np.float32(gain), 0.0, 1.0)
+    return LightField(views=views, metadata=lf.metadata, ground_truth=lf.ground_truth, validity=lf.validity)
+
+
+def _view_offsets(lf: LightField, radius: int | None) -> list[tuple[int, int]]:
+    u, v = lf.angular_shape
+    uc, vc = lf.centre_index
+    return [(a - uc, b - vc) for a in range(u) for b in range(v)
+            if (a, b) != (uc, vc) and (radius is None or max(abs(a - uc), abs(b - vc)) <= radius)]
+
+
+def _apply_curvature(disparity: np.ndarray, path: str) -> np.ndarray:
+    try:
+        from depth import calibrate  # noqa: PLC0415 - built by the calibration issue
+    except ImportError as exc:
+        raise DepthError("curvature_calibration needs depth.calibrate, which is not installed") from exc
+    return calibrate.correct_disparity(disparity, calibrate.load_calibration(path))
+
+
+def estimate(lightfield: LightField, config: DepthConfig | None = None,
+             progress: Callable[[str, float], None] | None = None,
+             track_memory: bool = True) -> tuple[np.ndarray, Heightfield, dict[str, Any]]:
+    """Disparity (H, W) float32 px of the centre view, its :class:`Heightfield`, and diagnostics.
+
+    ``progress(stage, fraction)`` is called as stages start (0.0), advance and end (1.0).
+    ``diagnostics`` holds per-stage ``time_s`` and ``peak_mib`` (tracemalloc, numpy/OpenCV
+    buffers), the label grid, the inlier share, Eq. 12 energies before and after the cut, the
+    texture share, and the configuration.
+    """
+    config = config or DepthConfig()
+    lf = lightfield
+    disp_lo, disp_hi = disparity_range(lf, config) if isinstance(lf, LightField) else (0.0, 1.0)
+    _check_input(lf, config, config.n_labels)
+    diagnostics: dict[str, Any] = {"config": asdict(config)}
+    timer = _StageTimer(diagnostics, progress, track_memory)
+    try:
+        return _run(lf, config, disp_lo, disp_hi, timer, diagnostics, progress)
+    finally:
+        timer.close()
+
+
+def _run(lf, config, disp_lo, disp_hi, timer, diagnostics, progress):
+    disparities, kappa = label_disparities(disp_lo, disp_hi, config.n_labels)
+    diagnostics.update(disp_min=disp_lo, disp_max=disp_hi, n_labels=config.n_labels, label_step_px=kappa)
+
+    def normalise():
+        out = normalise_lightfield(lf, config.normalise, **config.normalise_options)
+        return _auto_exposure(out, diagnostics) if config.auto_exposure else out
+
+    lf_n = timer.run("normalise", normalise)
+    views = lf_n.views
+    u_n, v_n, h, w, _ = views.shape
+    ref = lf_n.centre_view
+
+    def values():
+        out = np.empty((u_n, v_n, h, w), np.float32)
+        for a in range(u_n):
+            for b in range(v_n):
+                out[a, b] = value_channel(views[a, b], config.bilateral_diameter,
+                                          config.bilateral_sigma_colour, config.bilateral_sigma_space)
+        return out
+
+    need_mu2 = config.cost == "mu"
+    vals = timer.run("value", values) if need_mu2 else None
+    offsets = _view_offsets(lf_n, config.view_radius)
+    diagnostics["n_views_matched"] = len(offsets)
+
+    def cost():
+        def view_progress(done, total):
+            if progress is not None:
+                progress("cost", done / total)
+
+        c_mu1, c_mu2 = build_cost_volumes(
+            views, vals, disparities, tau1=config.tau1, tau2=config.tau2,
+            window_radius=config.window_radius, alpha_mu1=config.alpha_mu1, alpha_mu2=config.alpha_mu2,
+            shift_method=config.shift_method, view_offsets=offsets, workers=config.fft_workers,
+            progress=view_progress, with_mu2=need_mu2,
+            gradient_norm="absolute" if config.cost == "jeon" else "squared")
+        if not need_mu2:
+            return c_mu1
+        out = combine_costs(c_mu1, c_mu2, config.alpha_mu)
+        del c_mu1, c_mu2
+        return out
+
+    volume = timer.run("cost", cost)
+    if config.cost_filter:
+        volume = timer.run("filter", lambda: filter_cost_volume(volume, ref, config.filter_radius,
+                                                                config.filter_eps))
+    anchor, inliers, _conf = timer.run("confidence", lambda: confident_labels(volume, config.confidence_quantile))
+    diagnostics["inlier_share"] = float(inliers.mean())
+    labels = anchor
+    if config.graph_cut:
+        def cut():
+            return graph_cut(volume, anchor, inliers, config.lambda1, config.lambda2,
+                             config.smooth_truncation, config.gc_cycles)
+
+        labels = timer.run("graph_cut", cut)
+        energy = {k: eq12_energy(lab, volume, anchor, inliers, config.lambda1, config.lambda2,
+                                 config.smooth_truncation) for k, lab in (("wta", anchor), ("graph_cut", labels))}
+        diagnostics["eq12_energy"] = energy
+    if config.weighted_median:
+        labels = timer.run("wmf", lambda: weighted_median_filter(labels, config.n_labels, ref,
+                                                                 config.wmf_radius, config.wmf_eps))
+    if config.subpixel:
+        fractional = timer.run("subpixel", lambda: subpixel_refine(volume, labels))
+    else:
+        fractional = labels.astype(np.float32)
+    del volume
+    disparity = (disp_lo + fractional * kappa).astype(np.float32)
+    if config.hole_filling:
+        def refine():
+            mask = texture_mask(ref, config.enhance_radius, config.enhance_eps, config.enhance_boost,
+                                config.bradley_window, config.bradley_t)
+            diagnostics["texture_share"] = float(mask.mean())
+            return hole_fill(disparity, mask, config.hole_window)
+
+        disparity = timer.run("hole_fill", refine)
+    if config.curvature_calibration:
+        disparity = _apply_curvature(disparity, config.curvature_calibration)
+
+    def heightfield():
+        dpd = config.depth_per_disparity_m or float(lf.metadata.get("depth_per_disparity_m",
+                                                                    DEFAULT_DEPTH_PER_DISPARITY_M))
+        meta = {"source": lf.metadata.get("source", "unknown"), "generator": "depth.pipeline",
+                "depth_per_disparity_m": dpd, "disp_min": disp_lo, "disp_max": disp_hi,
+                "n_labels": config.n_labels, "normalise": config.normalise, "cost": config.cost,
+                "shift_method": config.shift_method,
+                "scale_assumed": "depth_per_disparity_m" not in lf.metadata and config.depth_per_disparity_m is None}
+        return Heightfield(z=disparity_to_height(disparity, dpd), spacing_m=_spacing(lf, config), metadata=meta)
+
+    hf = timer.run("heightfield", heightfield)
+    diagnostics["total_time_s"] = float(sum(s["time_s"] for s in timer.stages.values()))
+    return disparity, hf, diagnostics
+
+
+def with_overrides(config: DepthConfig, **overrides: Any) -> DepthConfig:
+    """A copy of ``config`` with some fields changed (validated again)."""
+    return replace(config, **overrides)

@@ -89,7 +89,7 @@ class DepthConfig:
     fft_workers: int = 2
     # cost-slice filtering
     cost_filter: bool = True
-    filter_radius: int = 5  # Jeon et al.
+    filter_radius: int = 2  # ours, measured (Jeon et al.: 5, which flattens skin relief)
     filter_eps: float = 1e-4  # Jeon et al.
     # Eq. 12
     graph_cut: bool = True
@@ -145,7 +145,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     "wta_mu1": {"cost": "mu1", "cost_filter": False, "graph_cut": False, "subpixel": False,
                 "hole_filling": False},
-    "jeon": {"cost": "jeon", "n_labels": 100, "alpha_mu1": 0.5, "graph_cut": True,
+    "jeon": {"cost": "jeon", "n_labels": 100, "alpha_mu1": 0.5, "filter_radius": 5, "graph_cut": True,
              "smooth_truncation": 4.0, "weighted_median": True, "hole_filling": False},
 }
 

@@ -55,10 +55,10 @@ class SynthConfig:
     supersample: int = 2
     light: str = "diffuse"
     light_azimuth_deg: float = 35.0
-    light_elevation_deg: float = 30.0
-    specular: float = 0.35
-    shininess: float = 40.0
-    view_angle_step_deg: float = 0.8
+    light_elevation_deg: float = 40.0
+    specular: float = 0.6
+    shininess: float = 20.0
+    view_angle_step_deg: float = 1.5
     vignetting_view: float = 0.10
     vignetting_radial: float = 0.08
     noise_gain: float = 4e-4

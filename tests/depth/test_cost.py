@@ -1,0 +1,81 @@
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from depth.cost import (build_cost_volumes, combine_costs, direction_weight, gradients, label_disparities,
+                        sad_term, sgsd_term, ssd_term, value_channel, window_mean)
+from depth.synth_lightfield import warp_view
+
+
+def test_sad_ssd_sgsd_terms_on_small_arrays(rng):
+    a = rng.random((16, 16, 3)).astype(np.float32)
+    b = rng.random((16, 16, 3)).astype(np.float32)
+    np.testing.assert_allclose(sad_term(a, b, 0.3), np.minimum(np.abs(a - b).mean(2), 0.3), atol=1e-6)
+    np.testing.assert_allclose(ssd_term(a[..., 0], b[..., 0], 0.05),
+                               np.minimum((a[..., 0] - b[..., 0]) ** 2, 0.05), atol=1e-6)
+    gx1, gy1, gx2, gy2 = (rng.random((16, 16)).astype(np.float32) for _ in range(4))
+    expected = 0.25 * np.minimum((gx1 - gx2) ** 2, 0.1) + 0.75 * np.minimum((gy1 - gy2) ** 2, 0.1)
+    np.testing.assert_allclose(sgsd_term(gx1, gy1, gx2, gy2, 0.25, 0.1), expected, atol=1e-6)
+
+
+def test_direction_weight_and_gradients():
+    assert direction_weight(0, 3) == 1.0 and direction_weight(2, 0) == 0.0
+    assert direction_weight(-1, 1) == 0.5
+    with pytest.raises(ValueError):
+        direction_weight(0, 0)
+    ramp = np.tile(np.arange(10, dtype=np.float32) * 0.1, (8, 1))
+    gx, gy = gradients(ramp)
+    np.testing.assert_allclose(gx[:, 1:-1], 0.1, atol=1e-6)
+    np.testing.assert_allclose(gy, 0.0, atol=1e-6)
+
+
+def test_window_mean_and_value_channel(rng):
+    x = rng.random((16, 16)).astype(np.float32)
+    assert window_mean(x, 0) is x
+    np.testing.assert_allclose(window_mean(x, 1)[1:-1, 1:-1], ndimage.uniform_filter(x, 3)[1:-1, 1:-1], atol=1e-6)
+    rgb = rng.random((16, 16, 3)).astype(np.float32)
+    np.testing.assert_allclose(value_channel(rgb, diameter=0), rgb.max(axis=2))
+    assert value_channel(rgb).std() < rgb.max(axis=2).std()  # the bilateral filter smooths
+
+
+def test_label_grid():
+    disp, kappa = label_disparities(-1.0, 1.0, 25)
+    assert disp.size == 25 and kappa == pytest.approx(2 / 24) and disp[12] == pytest.approx(0.0)
+    with pytest.raises(ValueError, match="n_labels"):
+        label_disparities(-1, 1, 1)
+    with pytest.raises(ValueError, match="disp_max > disp_min"):
+        label_disparities(1, -1, 10)
+
+
+def _plane_views(rng, d, n=5, size=32):
+    tex = ndimage.gaussian_filter(rng.random((size, size, 3)), (1.0, 1.0, 0)).astype(np.float32)
+    tex = (tex - tex.min()) / np.ptp(tex)
+    c = n // 2
+    disp = np.full((size, size), d, np.float32)
+    views = np.stack([np.stack([warp_view(tex, disp, u - c, v - c) for v in range(n)]) for u in range(n)])
+    values = views.max(axis=-1)
+    return views, values
+
+
+@pytest.mark.parametrize("method", ["phase", "cubic"])
+def test_cost_volumes_have_their_minimum_at_the_true_label(rng, method):
+    views, values = _plane_views(rng, 0.25)
+    disp, _ = label_disparities(-1.0, 1.0, 17)  # 0.25 is label 10
+    c1, c2 = build_cost_volumes(views, values, disp, shift_method=method)
+    assert c1.shape == c2.shape == (17, 32, 32) and c1.dtype == np.float32
+    for vol in (c1, c2, combine_costs(c1, c2, 0.5)):
+        labels = np.argmin(vol, axis=0)[4:-4, 4:-4]
+        assert np.mean(labels == 10) > 0.95
+
+
+def test_mu1_only_and_bad_weights(rng):
+    views, values = _plane_views(rng, 0.0, n=3, size=16)
+    disp, _ = label_disparities(-0.5, 0.5, 5)
+    c1, c2 = build_cost_volumes(views, None, disp, with_mu2=False, gradient_norm="absolute")
+    assert c2 is None and c1.shape == (5, 16, 16)
+    with pytest.raises(ValueError, match="alpha"):
+        build_cost_volumes(views, values, disp, alpha_mu1=1.5)
+    with pytest.raises(ValueError, match="alpha_mu"):
+        combine_costs(c1, c1, -0.1)
+    with pytest.raises(ValueError, match="gradient_norm"):
+        build_cost_volumes(views, values, disp, gradient_norm="cubed")

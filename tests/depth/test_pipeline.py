@@ -1,0 +1,116 @@
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from depth.heightfield import Heightfield
+from depth.lightfield import LightField, LightFieldError
+from depth.pipeline import (DEFAULT_DISPARITY_RANGE, DepthConfig, DepthError, disparity_range,
+                            disparity_to_height, estimate, preset)
+from depth.synth_lightfield import SynthConfig, synthesize_lightfield, warp_view
+
+
+def _plane(rng, d, n=5, size=48, grey=False):
+    tex = ndimage.gaussian_filter(rng.random((size, size, 3)), (1.0, 1.0, 0))
+    tex = ((tex - tex.min()) / np.ptp(tex) * 0.8 + 0.1).astype(np.float32)
+    c = n // 2
+    disp = np.full((size, size), d, np.float32)
+    views = np.stack([np.stack([warp_view(tex, disp, u - c, v - c) for v in range(n)]) for u in range(n)])
+    return views.mean(axis=-1) if grey else views
+
+
+@pytest.mark.parametrize("d, method", [(0.37, "phase"), (-0.52, "phase"), (0.0417, "cubic")])
+def test_fronto_parallel_plane_recovered_within_002_px(rng, d, method):
+    lf = LightField(_plane(rng, d))
+    disparity, hf, diag = estimate(lf, DepthConfig(shift_method=method))
+    assert disparity.shape == (48, 48) and disparity.dtype == np.float32
+    assert np.abs(disparity - d)[8:-8, 8:-8].max() < 0.02
+    assert isinstance(hf, Heightfield) and hf.shape == (48, 48)
+    assert set(diag["stages"]) >= {"normalise", "value", "cost", "filter", "confidence", "graph_cut",
+                                   "subpixel", "hole_fill", "heightfield"}
+    assert all(s["time_s"] >= 0 and s["peak_mib"] >= 0 for s in diag["stages"].values())
+    assert diag["eq12_energy"]["graph_cut"] <= diag["eq12_energy"]["wta"] + 1e-9
+
+
+def _metrics(d, gt, border=6):
+    e = (d - gt)[border:-border, border:-border]
+    return float(np.mean(e**2)), float(np.mean(np.abs(e) > 0.07))
+
+
+@pytest.mark.parametrize("light", ["diffuse", "directional"])
+def test_full_pipeline_beats_wta_on_generated_skin(light):
+    lf = synthesize_lightfield(SynthConfig(shape=(72, 72), n_views=7, light=light, seed=11))
+    wta, _, _ = estimate(lf, preset("wta_mu1"))
+    full, _, diag = estimate(lf, preset("paper"))
+    mse_wta, bad_wta = _metrics(wta, lf.ground_truth)
+    mse_full, bad_full = _metrics(full, lf.ground_truth)
+    assert mse_full < 0.7 * mse_wta
+    assert bad_full < bad_wta
+    assert 0 < diag["texture_share"] < 0.6
+
+
+def test_disparity_range_from_config_metadata_or_default(rng):
+    lf = LightField(_plane(rng, 0.0, n=3, size=16))
+    assert disparity_range(lf, DepthConfig()) == DEFAULT_DISPARITY_RANGE
+    lf.metadata.update(disp_min=-2.0, disp_max=0.5)
+    assert disparity_range(lf, DepthConfig()) == (-2.0, 0.5)
+    assert disparity_range(lf, DepthConfig(disp_min=-0.3, disp_max=0.3)) == (-0.3, 0.3)
+    _, _, diag = estimate(lf, DepthConfig(n_labels=11, graph_cut=False))
+    assert diag["label_step_px"] == pytest.approx(0.25)
+
+
+def test_heightfield_scale_from_metadata(rng):
+    lf = LightField(_plane(rng, 0.2, n=3, size=24), metadata={"depth_per_disparity_m": 1e-4,
+                                                             "spacing_m": [2e-5, 3e-5]})
+    disparity, hf, _ = estimate(lf)
+    assert hf.spacing_m == (2e-5, 3e-5)
+    np.testing.assert_allclose(hf.z, disparity_to_height(disparity, 1e-4), atol=1e-9)
+    assert not hf.metadata["scale_assumed"]
+    d = np.array([[0.0, 1.0], [2.0, 0.5]])
+    np.testing.assert_allclose(disparity_to_height(d, 1e-4), [[0, 1e-4], [2e-4, 5e-5]], atol=1e-9)
+
+
+def test_grey_and_dark_16_bit_light_fields_are_handled(rng):
+    grey = _plane(rng, 0.3, size=32, grey=True)
+    d_grey, _, _ = estimate(LightField(grey))
+    assert np.abs(d_grey - 0.3)[6:-6, 6:-6].max() < 0.03
+    # 12-bit data stored in uint16 (max 4095) is dark after /65535: stretched automatically.
+    dark = np.round(grey * 4095).astype(np.uint16)
+    d_dark, _, diag = estimate(LightField(dark))
+    assert diag["exposure_gain"] > 10
+    assert np.abs(d_dark - 0.3)[6:-6, 6:-6].max() < 0.03
+
+
+def test_bad_input_gives_clear_errors(rng):
+    with pytest.raises(DepthError, match="LightField"):
+        estimate(np.zeros((3, 3, 16, 16, 3)))
+    # A single view, even view counts and NaNs never reach the pipeline: LightField refuses them.
+    with pytest.raises(LightFieldError, match="more than one view"):
+        LightField(np.zeros((1, 1, 16, 16, 3), np.float32))
+    with pytest.raises(LightFieldError, match="odd"):
+        LightField(np.zeros((8, 8, 16, 16, 3), np.float32))
+    nan = np.zeros((3, 3, 16, 16, 3), np.float32)
+    nan[1, 1, 2, 2] = np.nan
+    with pytest.raises(LightFieldError, match="NaN"):
+        LightField(nan)
+    with pytest.raises(DepthError, match="max_memory_bytes"):
+        estimate(LightField(_plane(rng, 0.0, n=3, size=32)), DepthConfig(max_memory_bytes=1000))
+    with pytest.raises(DepthError, match="too small"):
+        estimate(LightField(np.zeros((3, 3, 12, 12, 3), np.float32)))
+    with pytest.raises(DepthError, match="cost"):
+        DepthConfig(cost="census")
+    with pytest.raises(DepthError, match="together"):
+        DepthConfig(disp_min=-1.0)
+    with pytest.raises(DepthError, match="alpha_mu"):
+        DepthConfig(alpha_mu=2.0)
+    with pytest.raises(DepthError, match="preset"):
+        preset("magic")
+
+
+def test_config_documents_every_parameter():
+    fields = {f.name for f in dataclasses.fields(DepthConfig)}
+    assert {"alpha_mu1", "alpha_mu2", "alpha_mu", "tau1", "tau2", "n_labels", "lambda1", "lambda2",
+            "hole_window", "normalise", "curvature_calibration", "shift_method"} <= fields
+    assert DepthConfig().alpha_mu1 == 0.5 and DepthConfig().alpha_mu2 == 0.8
+    assert DepthConfig().normalise == "identity" and DepthConfig().hole_window == 2

@@ -27,6 +27,8 @@ the views, so it holds two (L, H, W) float32 volumes and one view's spectra - ne
 
 from __future__ import annotations
 
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from typing import Callable, Iterable
 
 import cv2
@@ -118,13 +120,13 @@ def label_disparities(disp_min: float, disp_max: float, n_labels: int) -> tuple[
     return labels, float(labels[1] - labels[0])
 
 
-def cost_volume_bytes(n_labels: int, height: int, width: int) -> int:
+def cost_volume_bytes(n_labels: int, height: int, width: int, workers: int = 1) -> int:
     """Bytes :func:`build_cost_volumes` and the optimiser hold at their peak (estimate).
 
-    Two float32 volumes while building, one more for the filtered volume, and the float64
-    unary term PyMaxflow needs: about 5 float32 volumes.
+    Four float32 accumulators per worker thread while building; later the float64 unary term
+    PyMaxflow needs beside the float32 volume (3 volumes) - whichever is larger, plus one.
     """
-    return 5 * 4 * n_labels * height * width
+    return (max(4 * max(workers, 1), 3) + 1) * 4 * n_labels * height * width
 
 
 def build_cost_volumes(
@@ -164,6 +166,9 @@ def build_cost_volumes(
         Eq. 5's phase shift, or interpolation (faster).
     view_offsets : iterable of (du, dv), optional
         Offsets from the centre of the views to use (default: all but the centre).
+    workers : int
+        Threads over the views (each with its own accumulators, summed at the end; NumPy,
+        OpenCV and scipy.fft release the GIL).
     progress : callable(done, total), optional
         Called after each view.
     with_mu2 : bool
@@ -191,42 +196,63 @@ def build_cost_volumes(
     ref = np.ascontiguousarray(np.moveaxis(views[uc, vc], -1, 0))  # (3, H, W)
     ref_grey3 = ref[0] + ref[1] + ref[2]  # 3 x grey: the grey difference is taken x3, scaled below
     ref_v = np.ascontiguousarray(values[uc, vc], dtype=np.float32) if with_mu2 else None
-    c_sad = np.zeros((n_labels, h, w), np.float32)
-    g_mu1 = np.zeros_like(c_sad)
-    c_ssd = np.zeros_like(c_sad) if with_mu2 else None
-    g_mu2 = np.zeros_like(c_sad) if with_mu2 else None
-    scratch = _Scratch(h, w)
     max_shift = float(np.abs(disparities).max()) * max(uc, vc, 1)
-    for done, (du, dv) in enumerate(view_offsets, start=1):
-        lam = direction_weight(du, dv)
-        stack = views[uc + du, vc + dv]
-        if with_mu2:
-            stack = np.concatenate([stack, values[uc + du, vc + dv][..., None]], axis=2)
-        shifter = make_shifter(stack, shift_method, max_shift, workers)
-        for k, disp in enumerate(disparities):
-            # Δl = d κ (s_c - s): sample view s at l - disp * (du, dv).
-            planes = [np.ascontiguousarray(p) for p in shifter.shift_planes(-disp * du, -disp * dv)]
-            r, g, b = planes[:3]
-            # Eq. 7: mean over RGB of |I_c - I_s|, truncated at τ1 (kept x3 until the end).
-            sad = cv2.absdiff(ref[0], r, dst=scratch.a)
-            cv2.add(sad, cv2.absdiff(ref[1], g, dst=scratch.b), dst=sad)
-            cv2.add(sad, cv2.absdiff(ref[2], b, dst=scratch.b), dst=sad)
-            cv2.min(sad, 3.0 * tau1, dst=sad)
-            cv2.add(c_sad[k], sad, dst=c_sad[k])
-            # Eq. 8 on the grey image: ∇ is linear, so ∇I_c - ∇I_s = ∇(I_c - I_s).
-            grey_diff = cv2.subtract(ref_grey3, cv2.add(cv2.add(r, g, dst=scratch.a), b, dst=scratch.a),
-                                     dst=scratch.a)
-            _accumulate_sgsd(g_mu1[k], grey_diff, lam, tau2, 0.5 / 3.0, scratch, squared)
-            if not with_mu2:
-                continue
-            # Eq. 10 and Eq. 8 on the value channel.
-            v_diff = cv2.subtract(ref_v, planes[3], dst=scratch.a)
-            sq = cv2.multiply(v_diff, v_diff, dst=scratch.b)
-            cv2.min(sq, float(tau1), dst=sq)
-            cv2.add(c_ssd[k], sq, dst=c_ssd[k])
-            _accumulate_sgsd(g_mu2[k], v_diff, lam, tau2, 0.5, scratch, squared)
-        if progress is not None:
-            progress(done, len(view_offsets))
+    lock = threading.Lock()
+    done = [0]
+
+    def accumulate(offsets: list[tuple[int, int]]) -> list[np.ndarray | None]:
+        c_sad = np.zeros((n_labels, h, w), np.float32)
+        g_mu1 = np.zeros_like(c_sad)
+        c_ssd = np.zeros_like(c_sad) if with_mu2 else None
+        g_mu2 = np.zeros_like(c_sad) if with_mu2 else None
+        scratch = _Scratch(h, w)
+        for du, dv in offsets:
+            lam = direction_weight(du, dv)
+            stack = views[uc + du, vc + dv]
+            if with_mu2:
+                stack = np.concatenate([stack, values[uc + du, vc + dv][..., None]], axis=2)
+            shifter = make_shifter(stack, shift_method, max_shift, 1)
+            for k, disp in enumerate(disparities):
+                # Δl = d κ (s_c - s): sample view s at l - disp * (du, dv).
+                planes = [np.ascontiguousarray(p) for p in shifter.shift_planes(-disp * du, -disp * dv)]
+                r, g, b = planes[:3]
+                # Eq. 7: mean over RGB of |I_c - I_s|, truncated at τ1 (kept x3 until the end).
+                sad = cv2.absdiff(ref[0], r, dst=scratch.a)
+                cv2.add(sad, cv2.absdiff(ref[1], g, dst=scratch.b), dst=sad)
+                cv2.add(sad, cv2.absdiff(ref[2], b, dst=scratch.b), dst=sad)
+                cv2.min(sad, 3.0 * tau1, dst=sad)
+                cv2.add(c_sad[k], sad, dst=c_sad[k])
+                # Eq. 8 on the grey image: ∇ is linear, so ∇I_c - ∇I_s = ∇(I_c - I_s).
+                grey_diff = cv2.subtract(ref_grey3, cv2.add(cv2.add(r, g, dst=scratch.a), b, dst=scratch.a),
+                                         dst=scratch.a)
+                _accumulate_sgsd(g_mu1[k], grey_diff, lam, tau2, 0.5 / 3.0, scratch, squared)
+                if not with_mu2:
+                    continue
+                # Eq. 10 and Eq. 8 on the value channel.
+                v_diff = cv2.subtract(ref_v, planes[3], dst=scratch.a)
+                sq = cv2.multiply(v_diff, v_diff, dst=scratch.b)
+                cv2.min(sq, float(tau1), dst=sq)
+                cv2.add(c_ssd[k], sq, dst=c_ssd[k])
+                _accumulate_sgsd(g_mu2[k], v_diff, lam, tau2, 0.5, scratch, squared)
+            if progress is not None:
+                with lock:
+                    done[0] += 1
+                    progress(done[0], len(view_offsets))
+        return [c_sad, g_mu1, c_ssd, g_mu2]
+
+    n_threads = max(1, min(int(workers), len(view_offsets)))
+    chunks = [view_offsets[i::n_threads] for i in range(n_threads)]
+    if n_threads == 1:
+        parts = [accumulate(chunks[0])]
+    else:
+        with ThreadPoolExecutor(n_threads) as pool:
+            parts = list(pool.map(accumulate, chunks))
+    c_sad, g_mu1, c_ssd, g_mu2 = parts[0]
+    for extra in parts[1:]:
+        for acc, more in zip((c_sad, g_mu1, c_ssd, g_mu2), extra):
+            if acc is not None:
+                acc += more
+    del parts
     scale = 1.0 / len(view_offsets)
     c_mu1, c_mu2 = c_sad, c_ssd  # reuse the buffers
     for k in range(n_labels):

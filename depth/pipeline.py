@@ -86,7 +86,7 @@ class DepthConfig:
     bilateral_sigma_colour: float = 0.1  # ours
     bilateral_sigma_space: float = 2.0  # ours
     view_radius: int | None = None  # use views with max(|du|,|dv|) <= this (None: all)
-    fft_workers: int = 2
+    threads: int = 2  # threads over the views in the cost stage
     # cost-slice filtering
     cost_filter: bool = True
     filter_radius: int = 2  # ours, measured (Jeon et al.: 5, which flattens skin relief)
@@ -238,7 +238,7 @@ def _check_input(lf: LightField, config: DepthConfig, n_labels: int) -> None:
         raise DepthError(f"depth needs at least 3 views (a centre and two others), got {u}x{v}")
     if h < 16 or w < 16:
         raise DepthError(f"views of {h}x{w} px are too small for depth estimation (at least 16x16)")
-    need = cost_volume_bytes(n_labels, h, w) + 3 * lf.views.nbytes // max(u * v, 1) * 4
+    need = cost_volume_bytes(n_labels, h, w, config.threads) + 2 * lf.views.nbytes
     if need > config.max_memory_bytes:
         raise DepthError(
             f"depth estimation of {h}x{w} px views with {n_labels} labels needs about "
@@ -328,7 +328,7 @@ def _run(lf, config, disp_lo, disp_hi, timer, diagnostics, progress):
         c_mu1, c_mu2 = build_cost_volumes(
             views, vals, disparities, tau1=config.tau1, tau2=config.tau2,
             window_radius=config.window_radius, alpha_mu1=config.alpha_mu1, alpha_mu2=config.alpha_mu2,
-            shift_method=config.shift_method, view_offsets=offsets, workers=config.fft_workers,
+            shift_method=config.shift_method, view_offsets=offsets, workers=config.threads,
             progress=view_progress, with_mu2=need_mu2,
             gradient_norm="absolute" if config.cost == "jeon" else "squared")
         if not need_mu2:

@@ -15,6 +15,8 @@ from typing import Sequence
 
 #: command name -> (module under palpation.commands, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
+    "depth": ("depth", "light field -> disparity -> skin heightfield .npz (+ PNG preview, mesh)"),
+    "bench-depth": ("bench_depth", "benchmark the depth pipeline on generated skin light fields"),
 }
 
 RUN_MODULE = "run"

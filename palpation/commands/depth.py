@@ -1,0 +1,113 @@
+"""``palpate depth LIGHTFIELD -o OUT.npz``: light field -> disparity -> heightfield (Sec. 3.4).
+
+Reads any format ``depth.io.read_lightfield`` knows (HCI folder, sub-aperture folder, .npz,
+Lytro .lfp/.lfr, ESLF), runs ``depth.pipeline.estimate`` with a progress bar per stage, and
+writes the heightfield ``.npz`` (``z`` m, ``spacing_m``, ``metadata``, ``disparity`` px of the
+centre view), a PNG preview (disparity + shaded relief) and, on request, a mesh.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from depth.pipeline import PRESETS, STAGES
+
+SHIFTS = ("phase", "cubic", "linear")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("lightfield", type=Path, help="light field: folder of views, .npz, .lfp/.lfr, ESLF .png")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="heightfield .npz to write")
+    parser.add_argument("--disparity-range", nargs=2, type=float, metavar=("MIN", "MAX"),
+                        help="disparity range in px (default: the file's metadata, else -1 1)")
+    parser.add_argument("--labels", type=int, default=None, help="number of disparity labels (default 25)")
+    parser.add_argument("--method", choices=sorted(PRESETS), default="paper",
+                        help="paper (default), jeon (baseline) or wta_mu1")
+    parser.add_argument("--shift", choices=SHIFTS, default=None, help="sub-pixel shift (default phase, Eq. 5)")
+    parser.add_argument("--normalise", default=None, help="illumination normalisation method (default identity)")
+    parser.add_argument("--spacing-um", type=float, default=None, help="object-side pixel size, micrometres")
+    parser.add_argument("--depth-per-disparity-um", type=float, default=None,
+                        help="height per pixel of disparity, micrometres")
+    parser.add_argument("--curvature-calibration", type=Path, default=None,
+                        help="field-curvature calibration file from depth.calibrate")
+    parser.add_argument("--preview", type=Path, default=None, help="PNG preview (default OUT.png)")
+    parser.add_argument("--no-preview", action="store_true", help="write no PNG preview")
+    parser.add_argument("--mesh", type=Path, default=None, help="also export a mesh (.stl, .ply or .obj)")
+    parser.add_argument("--diagnostics", type=Path, default=None, help="write per-stage timings etc. as JSON")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _config(args: argparse.Namespace):
+    from depth.pipeline import preset
+
+    overrides = {}
+    if args.disparity_range is not None:
+        overrides["disp_min"], overrides["disp_max"] = args.disparity_range
+    if args.labels is not None:
+        overrides["n_labels"] = args.labels
+    if args.shift is not None:
+        overrides["shift_method"] = args.shift
+    if args.normalise is not None:
+        overrides["normalise"] = args.normalise
+    if args.spacing_um is not None:
+        overrides["spacing_m"] = args.spacing_um * 1e-6
+    if args.depth_per_disparity_um is not None:
+        overrides["depth_per_disparity_m"] = args.depth_per_disparity_um * 1e-6
+    if args.curvature_calibration is not None:
+        overrides["curvature_calibration"] = str(args.curvature_calibration)
+    return preset(args.method, **overrides)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from depth.heightfield import export_mesh, save_heightfield, save_preview_png
+    from depth.io import read_lightfield
+    from depth.metrics import disparity_metrics
+    from depth.pipeline import estimate
+
+    if args.output.suffix.lower() != ".npz":
+        raise ValueError(f"--output must end in .npz, got {args.output.name!r}")
+    config = _config(args)
+    lf = read_lightfield(args.lightfield)
+    bar = tqdm(total=len(STAGES), desc="depth", unit="stage", disable=args.quiet, file=sys.stderr)
+    seen: set[str] = set()
+
+    def progress(stage: str, fraction: float) -> None:
+        bar.set_postfix_str(f"{stage} {100 * fraction:.0f}%")
+        if fraction >= 1.0 and stage not in seen:
+            seen.add(stage)
+            bar.update()
+
+    disparity, hf, diag = estimate(lf, config, progress=progress)
+    bar.update(len(STAGES) - bar.n)
+    bar.close()
+    save_heightfield(hf, args.output, extra_arrays={"disparity": disparity})
+    written = [str(args.output)]
+    if not args.no_preview:
+        preview = args.preview or args.output.with_suffix(".png")
+        save_preview_png(hf, preview, title=f"{args.lightfield.name} ({args.method})", disparity=disparity)
+        written.append(str(preview))
+    if args.mesh is not None:
+        export_mesh(hf, args.mesh)
+        written.append(str(args.mesh))
+    if lf.ground_truth is not None:
+        diag["metrics_vs_ground_truth"] = disparity_metrics(disparity, lf.ground_truth)
+    if args.diagnostics is not None:
+        from depth.fileio import atomic_save_bytes
+
+        atomic_save_bytes(args.diagnostics, json.dumps(diag, indent=1, default=str).encode("utf-8"))
+        written.append(str(args.diagnostics))
+    stages = ", ".join(f"{k} {v['time_s']:.2f}s" for k, v in diag["stages"].items())
+    print(f"disparity {float(disparity.min()):.3f}..{float(disparity.max()):.3f} px "
+          f"({diag['n_labels']} labels over [{diag['disp_min']:g}, {diag['disp_max']:g}]); "
+          f"relief {float(hf.z.max()) * 1e6:.1f} µm; {diag['total_time_s']:.1f} s ({stages})")
+    if "metrics_vs_ground_truth" in diag:
+        m = diag["metrics_vs_ground_truth"]
+        print(f"vs ground truth: MSE×100 {m['mse_x100']:.3f}, BadPix(0.07) {m['badpix_007']:.3f}, "
+              f"BadPix(0.03) {m['badpix_003']:.3f}")
+    print("wrote " + ", ".join(written))
+    return 0

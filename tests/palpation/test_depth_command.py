@@ -1,0 +1,56 @@
+import json
+
+import numpy as np
+import pytest
+
+from depth.heightfield import load_heightfield_arrays
+from depth.lightfield import save_lightfield_npz
+from depth.synth_lightfield import SynthConfig, synthesize_lightfield
+from palpation.cli import main
+
+
+@pytest.fixture(scope="module")
+def small_lightfield(tmp_path_factory):
+    path = tmp_path_factory.mktemp("lf") / "skin.npz"
+    save_lightfield_npz(synthesize_lightfield(SynthConfig(shape=(40, 40), n_views=5, seed=3)), path)
+    return path
+
+
+def test_depth_command_writes_heightfield_preview_mesh_and_diagnostics(small_lightfield, tmp_path, capsys):
+    out = tmp_path / "hf.npz"
+    status = main(["depth", str(small_lightfield), "-o", str(out), "--mesh", str(tmp_path / "hf.stl"),
+                   "--diagnostics", str(tmp_path / "diag.json"), "--disparity-range", "-1.2", "1.2",
+                   "--labels", "13", "--shift", "cubic", "--quiet"])
+    assert status == 0
+    hf, extra = load_heightfield_arrays(out)
+    assert hf.shape == (40, 40) and "disparity" in extra
+    assert extra["disparity"].shape == (40, 40) and np.isfinite(extra["disparity"]).all()
+    assert (tmp_path / "hf.png").stat().st_size > 1000 and (tmp_path / "hf.stl").stat().st_size > 1000
+    diag = json.loads((tmp_path / "diag.json").read_text())
+    assert diag["n_labels"] == 13 and diag["disp_min"] == -1.2
+    assert "metrics_vs_ground_truth" in diag
+    text = capsys.readouterr().out
+    assert "vs ground truth" in text and "wrote" in text
+
+
+def test_depth_command_errors_are_one_line(small_lightfield, tmp_path, capsys):
+    assert main(["depth", str(tmp_path / "missing.npz"), "-o", str(tmp_path / "x.npz")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    assert main(["depth", str(small_lightfield), "-o", str(tmp_path / "x.txt")]) == 2
+    assert "must end in .npz" in capsys.readouterr().err
+    assert main(["depth", str(small_lightfield), "-o", str(tmp_path / "x.npz"), "--labels", "1"]) == 2
+    assert "n_labels" in capsys.readouterr().err
+    assert not (tmp_path / "x.npz").exists()
+
+
+def test_bench_depth_command_writes_markdown_and_json(tmp_path, capsys):
+    status = main(["bench-depth", "--size", "48", "--seeds", "1", "--methods", "wta_mu1", "paper",
+                   "--no-shift", "--quiet", "--out-dir", str(tmp_path)])
+    assert status == 0
+    report = json.loads((tmp_path / "depth_bench.json").read_text())
+    summary = report["benchmark"]["summary"]
+    assert set(summary) == {"diffuse", "directional"}
+    for light in summary.values():
+        assert set(light) == {"wta_mu1", "paper"}
+        assert all(0 <= m["badpix_007"] <= 1 for m in light.values())
+    assert "| paper |" in (tmp_path / "depth_bench.md").read_text()

@@ -13,8 +13,8 @@ light (9×9 views of ``size``² px, ±1 px).  Metrics (``depth.metrics``): MSE×
 BadPix(0.03), wrinkle fidelity, and time / peak memory per stage.  Optionally: one Lytro-sized
 run (9×9 views of 380²) per shift method, and the agreement and cost of the shift functions.
 
-Run ``python -m depth.bench`` or ``palpate bench-depth``; writes ``depth_bench.md`` and
-``depth_bench.json``.
+Run ``python -m depth.bench`` or ``palpate bench-depth``; writes ``depth_bench.md``,
+``depth_bench.json`` and ``depth_bench.png`` (disparity maps of the first seed).
 """
 
 from __future__ import annotations
@@ -63,12 +63,47 @@ def shift_agreement(size: int = 380, repeats: int = 20, seed: int = 0) -> dict[s
     return out
 
 
-def _run_method(lf, method: str, **overrides) -> dict[str, Any]:
+def _run_method(lf, method: str, maps: dict | None = None, **overrides) -> dict[str, Any]:
     disparity, _, diag = estimate(lf, preset(method, **overrides))
+    if maps is not None:
+        maps[method] = disparity
     result = disparity_metrics(disparity, lf.ground_truth)
     result["stages"] = diag["stages"]
     result["total_time_s"] = diag["total_time_s"]
     return result
+
+
+def save_figure(examples: dict[str, dict[str, np.ndarray]], path: Path) -> Path:
+    """PNG: per light, the centre view, the truth and each method's disparity (same colour scale)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import io
+
+    import matplotlib.pyplot as plt
+
+    lights = list(examples)
+    columns = list(examples[lights[0]])
+    fig, axes = plt.subplots(len(lights), len(columns), figsize=(2.6 * len(columns), 2.7 * len(lights)),
+                             squeeze=False, constrained_layout=True)
+    for i, light in enumerate(lights):
+        truth = examples[light]["truth"]
+        lo, hi = float(truth.min()), float(truth.max())
+        for j, name in enumerate(columns):
+            ax = axes[i, j]
+            image = examples[light][name]
+            if image.ndim == 3:
+                ax.imshow(np.clip(image, 0, 1))
+            else:
+                ax.imshow(image, cmap="magma", vmin=lo, vmax=hi)
+            ax.set_title(f"{light}: {name}" if j == 0 else name, fontsize=9)
+            ax.set_xticks([])
+            ax.set_yticks([])
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=90)
+    plt.close(fig)
+    atomic_save_bytes(path, buffer.getvalue())
+    return path
 
 
 def run_benchmark(size: int = 160, seeds: Sequence[int] = (1, 2), methods: Sequence[str] = METHODS,
@@ -78,12 +113,16 @@ def run_benchmark(size: int = 160, seeds: Sequence[int] = (1, 2), methods: Seque
 
     scenes = [(seed, light) for seed in seeds for light in LIGHTS]
     rows = []
+    examples: dict[str, dict[str, np.ndarray]] = {}
     bar = tqdm(total=len(scenes) * len(methods), desc="bench-depth", disable=not progress, unit="run")
     for seed, light in scenes:
         lf = synthesize_lightfield(SynthConfig(shape=(size, size), n_views=n_views, light=light, seed=seed))
+        maps = None
+        if seed == seeds[0]:
+            maps = examples[light] = {"centre view": lf.centre_view, "truth": lf.ground_truth}
         for method in methods:
             bar.set_postfix_str(f"{light} seed {seed} {method}")
-            rows.append({"seed": seed, "light": light, "method": method, **_run_method(lf, method)})
+            rows.append({"seed": seed, "light": light, "method": method, **_run_method(lf, method, maps)})
             bar.update()
     bar.close()
     summary: dict[str, dict[str, dict[str, float]]] = {}
@@ -94,7 +133,8 @@ def run_benchmark(size: int = 160, seeds: Sequence[int] = (1, 2), methods: Seque
             summary[light][method] = {k: float(np.mean([r[k] for r in sel]))
                                       for k in ("mse_x100", "badpix_007", "badpix_003", "wrinkle_fidelity",
                                                 "total_time_s")}
-    return {"size_px": size, "n_views": n_views, "seeds": list(seeds), "rows": rows, "summary": summary}
+    return {"size_px": size, "n_views": n_views, "seeds": list(seeds), "rows": rows, "summary": summary,
+            "examples": examples}
 
 
 def lytro_timing(shift_methods: Sequence[str] = ("phase", "cubic"), size: int = 380) -> dict[str, Any]:
@@ -158,6 +198,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the benchmark (shared with ``palpate bench-depth``)."""
     parser.add_argument("--size", type=int, default=160, help="view size in px of the benchmark scenes")
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2], help="scene seeds")
+    parser.add_argument("--views", type=int, default=9, help="views per angular dimension (odd)")
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
     parser.add_argument("--lytro", action="store_true", help="also time a 9x9x380x380 light field")
     parser.add_argument("--no-shift", action="store_true", help="skip the shift-function comparison")
@@ -173,7 +214,10 @@ def run(args: argparse.Namespace) -> int:
                               "python": platform.python_version()}
     if not args.no_shift:
         report["shift"] = shift_agreement()
-    report["benchmark"] = run_benchmark(args.size, args.seeds, args.methods, progress=not args.quiet)
+    report["benchmark"] = run_benchmark(args.size, args.seeds, args.methods, args.views,
+                                        progress=not args.quiet)
+    args.out_dir.mkdir(parents=True, exist_ok=True)
+    save_figure(report["benchmark"].pop("examples"), args.out_dir / "depth_bench.png")
     if args.lytro:
         report["lytro"] = lytro_timing()
     markdown = to_markdown(report)

@@ -44,7 +44,7 @@ def test_depth_command_errors_are_one_line(small_lightfield, tmp_path, capsys):
 
 
 def test_bench_depth_command_writes_markdown_and_json(tmp_path, capsys):
-    status = main(["bench-depth", "--size", "48", "--seeds", "1", "--methods", "wta_mu1", "paper",
+    status = main(["bench-depth", "--size", "48", "--seeds", "1", "--views", "3", "--methods", "wta_mu1", "paper",
                    "--no-shift", "--quiet", "--out-dir", str(tmp_path)])
     assert status == 0
     report = json.loads((tmp_path / "depth_bench.json").read_text())
@@ -54,3 +54,4 @@ def test_bench_depth_command_writes_markdown_and_json(tmp_path, capsys):
         assert set(light) == {"wta_mu1", "paper"}
         assert all(0 <= m["badpix_007"] <= 1 for m in light.values())
     assert "| paper |" in (tmp_path / "depth_bench.md").read_text()
+    assert (tmp_path / "depth_bench.png").stat().st_size > 1000

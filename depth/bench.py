@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import time
 from pathlib import Path
@@ -70,6 +71,7 @@ def _run_method(lf, method: str, maps: dict | None = None, **overrides) -> dict[
     result = disparity_metrics(disparity, lf.ground_truth)
     result["stages"] = diag["stages"]
     result["total_time_s"] = diag["total_time_s"]
+    result["total_cpu_s"] = diag["total_cpu_s"]
     return result
 
 
@@ -132,7 +134,7 @@ def run_benchmark(size: int = 160, seeds: Sequence[int] = (1, 2), methods: Seque
             sel = [r for r in rows if r["light"] == light and r["method"] == method]
             summary[light][method] = {k: float(np.mean([r[k] for r in sel]))
                                       for k in ("mse_x100", "badpix_007", "badpix_003", "wrinkle_fidelity",
-                                                "total_time_s")}
+                                                "total_time_s", "total_cpu_s")}
     return {"size_px": size, "n_views": n_views, "seeds": list(seeds), "rows": rows, "summary": summary,
             "examples": examples}
 
@@ -147,13 +149,23 @@ def lytro_timing(shift_methods: Sequence[str] = ("phase", "cubic"), size: int = 
     return {"size_px": size, "n_views": 9, "runs": out}
 
 
+def _load_average() -> list[float] | None:
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except (AttributeError, OSError):
+        return None
+
+
 def _fmt_stages(stages: dict[str, dict[str, float]]) -> str:
-    return ", ".join(f"{k} {v['time_s']:.2f} s / {v.get('peak_mib', 0):.0f} MiB" for k, v in stages.items())
+    return ", ".join(f"{k} {v['time_s']:.2f} s (CPU {v['cpu_s']:.2f} s) / {v.get('peak_mib', 0):.0f} MiB"
+                     for k, v in stages.items())
 
 
 def to_markdown(report: dict[str, Any]) -> str:
     """The report as Markdown tables."""
-    lines = [f"# Depth benchmark ({report['date']}, {report['machine']})", ""]
+    lines = [f"# Depth benchmark ({report['date']}, {report['machine']}, {report.get('cpus')} CPUs, "
+             f"load average at start {report.get('load_average_at_start')})", "",
+             "Wall times depend on what else the machine runs; CPU is the process time of all threads.", ""]
     bench = report.get("benchmark")
     if bench:
         lines += [f"Generated skin light fields: {bench['n_views']}x{bench['n_views']} views of "
@@ -161,11 +173,12 @@ def to_markdown(report: dict[str, Any]) -> str:
                   "metrics inside a 15 px border, means over seeds.", ""]
         for light, methods in bench["summary"].items():
             lines += [f"## {light} light", "",
-                      "| method | MSE×100 | BadPix(0.07) | BadPix(0.03) | wrinkle fidelity | time (s) |",
-                      "|---|---|---|---|---|---|"]
+                      "| method | MSE×100 | BadPix(0.07) | BadPix(0.03) | wrinkle fidelity | wall (s) | CPU (s) |",
+                      "|---|---|---|---|---|---|---|"]
             for method, m in methods.items():
                 lines.append(f"| {method} | {m['mse_x100']:.3f} | {m['badpix_007']:.3f} | "
-                             f"{m['badpix_003']:.3f} | {m['wrinkle_fidelity']:.3f} | {m['total_time_s']:.2f} |")
+                             f"{m['badpix_003']:.3f} | {m['wrinkle_fidelity']:.3f} | {m['total_time_s']:.2f} | "
+                             f"{m['total_cpu_s']:.2f} |")
             lines.append("")
         lines += ["## Time and peak memory per stage (first seed)", ""]
         for row in bench["rows"]:
@@ -176,11 +189,11 @@ def to_markdown(report: dict[str, Any]) -> str:
     if lytro:
         lines += [f"## Lytro-sized light field ({lytro['n_views']}x{lytro['n_views']} views of "
                   f"{lytro['size_px']}x{lytro['size_px']} px), paper pipeline", "",
-                  "| shift | total (s) | MSE×100 | BadPix(0.07) | stages (time / peak traced memory) |",
-                  "|---|---|---|---|---|"]
+                  "| shift | wall (s) | CPU (s) | MSE×100 | BadPix(0.07) | stages (wall, CPU / peak traced memory) |",
+                  "|---|---|---|---|---|---|"]
         for method, r in lytro["runs"].items():
-            lines.append(f"| {method} | {r['total_time_s']:.1f} | {r['mse_x100']:.3f} | {r['badpix_007']:.3f} | "
-                         f"{_fmt_stages(r['stages'])} |")
+            lines.append(f"| {method} | {r['total_time_s']:.1f} | {r['total_cpu_s']:.1f} | {r['mse_x100']:.3f} | "
+                         f"{r['badpix_007']:.3f} | {_fmt_stages(r['stages'])} |")
         lines.append("")
     shift = report.get("shift")
     if shift:
@@ -211,7 +224,8 @@ def run(args: argparse.Namespace) -> int:
     if args.size < 48:
         raise ValueError(f"--size must be at least 48 px (a 15 px border is excluded), got {args.size}")
     report: dict[str, Any] = {"date": time.strftime("%Y-%m-%d"), "machine": platform.platform(),
-                              "python": platform.python_version()}
+                              "python": platform.python_version(), "cpus": os.cpu_count(),
+                              "load_average_at_start": _load_average()}
     if not args.no_shift:
         report["shift"] = shift_agreement()
     report["benchmark"] = run_benchmark(args.size, args.seeds, args.methods, args.views,

@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import time
 import tracemalloc
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from typing import Any, Callable
 
 import numpy as np
@@ -192,7 +192,8 @@ def disparity_to_height(disparity: np.ndarray, depth_per_disparity_m: float) -> 
 
 
 class _StageTimer:
-    """Times each stage and records its peak traced memory (tracemalloc) in ``diagnostics``."""
+    """Times each stage (wall ``time_s`` and process CPU ``cpu_s``, all threads) and records its
+    peak traced memory (tracemalloc) in ``diagnostics``."""
 
     def __init__(self, diagnostics: dict[str, Any], progress: Callable[[str, float], None] | None,
                  track_memory: bool) -> None:
@@ -212,10 +213,10 @@ class _StageTimer:
         if self.track_memory:
             tracemalloc.reset_peak()
             base = tracemalloc.get_traced_memory()[0]
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         result = func()
         elapsed = time.perf_counter() - start
-        entry = {"time_s": elapsed}
+        entry = {"time_s": elapsed, "cpu_s": time.process_time() - cpu_start}
         if self.track_memory:
             current, peak = tracemalloc.get_traced_memory()
             entry["peak_mib"] = (peak - base) / 2**20
@@ -278,14 +279,15 @@ def estimate(lightfield: LightField, config: DepthConfig | None = None,
     """Disparity (H, W) float32 px of the centre view, its :class:`Heightfield`, and diagnostics.
 
     ``progress(stage, fraction)`` is called as stages start (0.0), advance and end (1.0).
-    ``diagnostics`` holds per-stage ``time_s`` and ``peak_mib`` (tracemalloc, numpy/OpenCV
-    buffers), the label grid, the inlier share, Eq. 12 energies before and after the cut, the
+    ``diagnostics`` holds per-stage ``time_s`` and ``peak_mib`` (tracemalloc: the NumPy / OpenCV
+    / scipy.fft arrays a stage allocates beyond what it started with; PyMaxflow's C++ graph is
+    not traced), the process's peak RSS, the label grid, the inlier share, Eq. 12 energies before and after the cut, the
     texture share, and the configuration.
     """
     config = config or DepthConfig()
     lf = lightfield
-    disp_lo, disp_hi = disparity_range(lf, config) if isinstance(lf, LightField) else (0.0, 1.0)
     _check_input(lf, config, config.n_labels)
+    disp_lo, disp_hi = disparity_range(lf, config)
     diagnostics: dict[str, Any] = {"config": asdict(config)}
     timer = _StageTimer(diagnostics, progress, track_memory)
     try:
@@ -385,9 +387,16 @@ def _run(lf, config, disp_lo, disp_hi, timer, diagnostics, progress):
 
     hf = timer.run("heightfield", heightfield)
     diagnostics["total_time_s"] = float(sum(s["time_s"] for s in timer.stages.values()))
+    diagnostics["total_cpu_s"] = float(sum(s["cpu_s"] for s in timer.stages.values()))
+    diagnostics["process_peak_rss_mib"] = _peak_rss_mib()
     return disparity, hf, diagnostics
 
 
-def with_overrides(config: DepthConfig, **overrides: Any) -> DepthConfig:
-    """A copy of ``config`` with some fields changed (validated again)."""
-    return replace(config, **overrides)
+def _peak_rss_mib() -> float | None:
+    """The process's peak resident set so far (MiB; None where ``resource`` is missing)."""
+    try:
+        import resource
+    except ImportError:  # Windows
+        return None
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+

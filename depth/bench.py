@@ -6,7 +6,8 @@ Methods (``depth.pipeline.PRESETS``):
 * ``jeon`` - a Jeon-et-al.-style baseline: SAD + absolute gradient difference, guided filter
   (r = 5, ε = 1e-4), 100 labels, graph cuts with a truncated linear smoothness term, weighted
   median filter, parabola sub-labels;
-* ``paper`` - the full pipeline of Ko et al. (Eq. 5-12 and the hole filling of Sec. 3.4.2).
+* ``paper`` - the full pipeline of Ko et al. (Eq. 5-12 and the hole filling of Sec. 3.4.2);
+* ``fast`` - the same with bilinear shifts and only the inner 5×5 views (about 4x less work).
 
 Scenes: ``synthesize_lightfield`` with seeds ``seeds`` under ``diffuse`` and ``directional``
 light (9×9 views of ``size``² px, ±1 px).  Metrics (``depth.metrics``): MSE×100, BadPix(0.07),
@@ -37,7 +38,7 @@ from depth.synth_lightfield import LIGHTS, SynthConfig, synthesize_lightfield
 
 __all__ = ["run_benchmark", "shift_agreement", "lytro_timing", "to_markdown", "main"]
 
-METHODS = ("wta_mu1", "jeon", "paper")
+METHODS = ("wta_mu1", "jeon", "paper", "fast")
 
 
 def shift_agreement(size: int = 380, repeats: int = 20, seed: int = 0) -> dict[str, Any]:
@@ -139,13 +140,14 @@ def run_benchmark(size: int = 160, seeds: Sequence[int] = (1, 2), methods: Seque
             "examples": examples}
 
 
-def lytro_timing(shift_methods: Sequence[str] = ("phase", "cubic"), size: int = 380) -> dict[str, Any]:
-    """Time and peak memory per stage of the paper pipeline on a 9×9 × size² skin light field."""
+LYTRO_RUNS = {"paper (phase, Eq. 5)": ("paper", {}), "paper, cubic shift": ("paper", {"shift_method": "cubic"}),
+              "fast (linear shift, inner 5x5 views)": ("fast", {})}
+
+
+def lytro_timing(size: int = 380) -> dict[str, Any]:
+    """Time and peak memory per stage on a 9×9 × size² skin light field (see :data:`LYTRO_RUNS`)."""
     lf = synthesize_lightfield(SynthConfig(shape=(size, size), n_views=9, light="diffuse", seed=7))
-    out = {}
-    for method in shift_methods:
-        result = _run_method(lf, "paper", shift_method=method)
-        out[method] = result
+    out = {name: _run_method(lf, method, **overrides) for name, (method, overrides) in LYTRO_RUNS.items()}
     return {"size_px": size, "n_views": 9, "runs": out}
 
 
@@ -189,7 +191,7 @@ def to_markdown(report: dict[str, Any]) -> str:
     if lytro:
         lines += [f"## Lytro-sized light field ({lytro['n_views']}x{lytro['n_views']} views of "
                   f"{lytro['size_px']}x{lytro['size_px']} px), paper pipeline", "",
-                  "| shift | wall (s) | CPU (s) | MSE×100 | BadPix(0.07) | stages (wall, CPU / peak traced memory) |",
+                  "| configuration | wall (s) | CPU (s) | MSE×100 | BadPix(0.07) | stages (wall, CPU / peak traced memory) |",
                   "|---|---|---|---|---|---|"]
         for method, r in lytro["runs"].items():
             lines.append(f"| {method} | {r['total_time_s']:.1f} | {r['total_cpu_s']:.1f} | {r['mse_x100']:.3f} | "

@@ -140,11 +140,13 @@ class DepthConfig:
                 raise DepthError(f"DepthConfig.{name} must be a positive length in metres, got {value!r}")
 
 
-#: Configurations compared by ``depth.bench``.
+#: Configurations compared by ``depth.bench``: the paper's pipeline, a faster variant of it
+#: (bilinear shifts, the inner 5x5 views), WTA on C_μ1, and the Jeon-et-al.-style baseline.
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     "wta_mu1": {"cost": "mu1", "cost_filter": False, "graph_cut": False, "subpixel": False,
                 "hole_filling": False},
+    "fast": {"shift_method": "linear", "view_radius": 2},
     "jeon": {"cost": "jeon", "n_labels": 100, "alpha_mu1": 0.5, "filter_radius": 5, "graph_cut": True,
              "smooth_truncation": 4.0, "weighted_median": True, "hole_filling": False},
 }

@@ -114,3 +114,12 @@ def test_config_documents_every_parameter():
             "hole_window", "normalise", "curvature_calibration", "shift_method"} <= fields
     assert DepthConfig().alpha_mu1 == 0.5 and DepthConfig().alpha_mu2 == 0.8
     assert DepthConfig().normalise == "identity" and DepthConfig().hole_window == 2
+
+
+def test_curvature_calibration_without_the_module_is_a_clear_error(rng, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "depth.calibrate", None)  # import fails
+    lf = LightField(_plane(rng, 0.1, n=3, size=16))
+    with pytest.raises(DepthError, match="depth.calibrate"):
+        estimate(lf, DepthConfig(curvature_calibration="cal.json", graph_cut=False))

@@ -135,6 +135,15 @@ class DepthConfig:
         for name in ("alpha_mu1", "alpha_mu2", "alpha_mu"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise DepthError(f"DepthConfig.{name} must lie in [0, 1], got {getattr(self, name)!r}")
+        for name in ("threads", "filter_radius", "hole_window", "gc_cycles", "enhance_radius", "wmf_radius"):
+            if int(getattr(self, name)) < 1:
+                raise DepthError(f"DepthConfig.{name} must be >= 1, got {getattr(self, name)!r}")
+        if self.view_radius is not None and self.view_radius < 1:
+            raise DepthError(f"DepthConfig.view_radius must be >= 1 or None, got {self.view_radius!r}")
+        if self.window_radius < 0:
+            raise DepthError(f"DepthConfig.window_radius must be >= 0, got {self.window_radius!r}")
+        if self.shift_method not in ("phase", "cubic", "linear"):
+            raise DepthError(f"DepthConfig.shift_method must be phase, cubic or linear, got {self.shift_method!r}")
         for name in ("spacing_m", "depth_per_disparity_m"):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value > 0):

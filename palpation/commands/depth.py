@@ -27,6 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", choices=sorted(PRESETS), default="paper",
                         help="paper (default), jeon (baseline) or wta_mu1")
     parser.add_argument("--shift", choices=SHIFTS, default=None, help="sub-pixel shift (default phase, Eq. 5)")
+    parser.add_argument("--threads", type=int, default=None, help="threads over the views (default 2)")
+    parser.add_argument("--view-radius", type=int, default=None,
+                        help="use only views within this many steps of the centre (default: all)")
     parser.add_argument("--normalise", default=None, help="illumination normalisation method (default identity)")
     parser.add_argument("--spacing-um", type=float, default=None, help="object-side pixel size, micrometres")
     parser.add_argument("--depth-per-disparity-um", type=float, default=None,
@@ -52,6 +55,14 @@ def _config(args: argparse.Namespace):
         overrides["shift_method"] = args.shift
     if args.normalise is not None:
         overrides["normalise"] = args.normalise
+    if args.threads is not None:
+        if args.threads < 1:
+            raise ValueError(f"--threads must be >= 1, got {args.threads}")
+        overrides["threads"] = args.threads
+    if args.view_radius is not None:
+        if args.view_radius < 1:
+            raise ValueError(f"--view-radius must be >= 1, got {args.view_radius}")
+        overrides["view_radius"] = args.view_radius
     if args.spacing_um is not None:
         overrides["spacing_m"] = args.spacing_um * 1e-6
     if args.depth_per_disparity_um is not None:

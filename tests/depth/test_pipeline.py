@@ -106,6 +106,12 @@ def test_bad_input_gives_clear_errors(rng):
         DepthConfig(alpha_mu=2.0)
     with pytest.raises(DepthError, match="preset"):
         preset("magic")
+    with pytest.raises(DepthError, match="threads"):
+        DepthConfig(threads=0)
+    with pytest.raises(DepthError, match="shift_method"):
+        DepthConfig(shift_method="sinc")
+    with pytest.raises(DepthError, match="spacing_m"):
+        DepthConfig(spacing_m=-1.0)
 
 
 def test_config_documents_every_parameter():

@@ -20,14 +20,15 @@ def test_depth_command_writes_heightfield_preview_mesh_and_diagnostics(small_lig
     out = tmp_path / "hf.npz"
     status = main(["depth", str(small_lightfield), "-o", str(out), "--mesh", str(tmp_path / "hf.stl"),
                    "--diagnostics", str(tmp_path / "diag.json"), "--disparity-range", "-1.2", "1.2",
-                   "--labels", "13", "--shift", "cubic", "--quiet"])
+                   "--labels", "13", "--shift", "cubic", "--threads", "1", "--view-radius", "1",
+                   "--quiet"])
     assert status == 0
     hf, extra = load_heightfield_arrays(out)
     assert hf.shape == (40, 40) and "disparity" in extra
     assert extra["disparity"].shape == (40, 40) and np.isfinite(extra["disparity"]).all()
     assert (tmp_path / "hf.png").stat().st_size > 1000 and (tmp_path / "hf.stl").stat().st_size > 1000
     diag = json.loads((tmp_path / "diag.json").read_text())
-    assert diag["n_labels"] == 13 and diag["disp_min"] == -1.2
+    assert diag["n_labels"] == 13 and diag["disp_min"] == -1.2 and diag["n_views_matched"] == 8
     assert "metrics_vs_ground_truth" in diag
     text = capsys.readouterr().out
     assert "vs ground truth" in text and "wrote" in text

@@ -145,6 +145,7 @@ def build_cost_volumes(
     progress: Callable[[int, int], None] | None = None,
     with_mu2: bool = True,
     gradient_norm: str = "squared",
+    validity: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Cost volumes ``C_μ1`` (Eq. 6) and ``C_μ2`` (Eq. 9), each (L, H, W) float32.
 
@@ -176,6 +177,10 @@ def build_cost_volumes(
     gradient_norm : {"squared", "absolute"}
         ``"squared"`` is Eq. 8's SGSD; ``"absolute"`` the truncated absolute gradient difference
         of Jeon et al. (their GRAD term), for the baseline.
+    validity : ndarray (U, V, H, W) in [0, 1], optional
+        Per-view weight maps (e.g. the decoder's lenslet-edge and vignetting weights).  Each
+        view's terms are weighted by its validity at ``l + Δl`` times the centre's at ``l``,
+        and the sum over views becomes a weighted mean (a pixel no view sees gets cost 0).
     """
     if gradient_norm not in ("squared", "absolute"):
         raise ValueError(f"gradient_norm must be 'squared' or 'absolute', got {gradient_norm!r}")
@@ -199,46 +204,66 @@ def build_cost_volumes(
     max_shift = float(np.abs(disparities).max()) * max(uc, vc, 1)
     lock = threading.Lock()
     done = [0]
+    weighted = validity is not None
+    if weighted:
+        validity = np.clip(np.asarray(validity, np.float32), 0.0, 1.0)
+        if validity.shape != views.shape[:4]:
+            raise ValueError(f"validity must have shape {views.shape[:4]}, got {validity.shape}")
+        ref_w = np.ascontiguousarray(validity[uc, vc])
 
     def accumulate(offsets: list[tuple[int, int]]) -> list[np.ndarray | None]:
         c_sad = np.zeros((n_labels, h, w), np.float32)
         g_mu1 = np.zeros_like(c_sad)
         c_ssd = np.zeros_like(c_sad) if with_mu2 else None
         g_mu2 = np.zeros_like(c_sad) if with_mu2 else None
+        w_sum = np.zeros_like(c_sad) if weighted else None
         scratch = _Scratch(h, w)
+        wgt = None
         for du, dv in offsets:
             lam = direction_weight(du, dv)
-            stack = views[uc + du, vc + dv]
+            extra = []
             if with_mu2:
-                stack = np.concatenate([stack, values[uc + du, vc + dv][..., None]], axis=2)
+                extra.append(values[uc + du, vc + dv][..., None])
+            if weighted:
+                extra.append(validity[uc + du, vc + dv][..., None])
+            stack = views[uc + du, vc + dv]
+            if extra:
+                stack = np.concatenate([stack] + extra, axis=2)
             shifter = make_shifter(stack, shift_method, max_shift, 1)
             for k, disp in enumerate(disparities):
                 # Δl = d κ (s_c - s): sample view s at l - disp * (du, dv).
                 planes = [np.ascontiguousarray(p) for p in shifter.shift_planes(-disp * du, -disp * dv)]
                 r, g, b = planes[:3]
+                if weighted:
+                    wgt = cv2.multiply(np.clip(planes[-1], 0.0, 1.0), ref_w, dst=scratch.w)
+                    cv2.add(w_sum[k], wgt, dst=w_sum[k])
                 # Eq. 7: mean over RGB of |I_c - I_s|, truncated at τ1 (kept x3 until the end).
                 sad = cv2.absdiff(ref[0], r, dst=scratch.a)
                 cv2.add(sad, cv2.absdiff(ref[1], g, dst=scratch.b), dst=sad)
                 cv2.add(sad, cv2.absdiff(ref[2], b, dst=scratch.b), dst=sad)
                 cv2.min(sad, 3.0 * tau1, dst=sad)
+                if weighted:
+                    cv2.multiply(sad, wgt, dst=sad)
                 cv2.add(c_sad[k], sad, dst=c_sad[k])
                 # Eq. 8 on the grey image: ∇ is linear, so ∇I_c - ∇I_s = ∇(I_c - I_s).
                 grey_diff = cv2.subtract(ref_grey3, cv2.add(cv2.add(r, g, dst=scratch.a), b, dst=scratch.a),
                                          dst=scratch.a)
-                _accumulate_sgsd(g_mu1[k], grey_diff, lam, tau2, 0.5 / 3.0, scratch, squared)
+                _accumulate_sgsd(g_mu1[k], grey_diff, lam, tau2, 0.5 / 3.0, scratch, squared, wgt)
                 if not with_mu2:
                     continue
                 # Eq. 10 and Eq. 8 on the value channel.
                 v_diff = cv2.subtract(ref_v, planes[3], dst=scratch.a)
                 sq = cv2.multiply(v_diff, v_diff, dst=scratch.b)
                 cv2.min(sq, float(tau1), dst=sq)
+                if weighted:
+                    cv2.multiply(sq, wgt, dst=sq)
                 cv2.add(c_ssd[k], sq, dst=c_ssd[k])
-                _accumulate_sgsd(g_mu2[k], v_diff, lam, tau2, 0.5, scratch, squared)
+                _accumulate_sgsd(g_mu2[k], v_diff, lam, tau2, 0.5, scratch, squared, wgt)
             if progress is not None:
                 with lock:
                     done[0] += 1
                     progress(done[0], len(view_offsets))
-        return [c_sad, g_mu1, c_ssd, g_mu2]
+        return [c_sad, g_mu1, c_ssd, g_mu2, w_sum]
 
     n_threads = max(1, min(int(workers), len(view_offsets)))
     chunks = [view_offsets[i::n_threads] for i in range(n_threads)]
@@ -247,20 +272,27 @@ def build_cost_volumes(
     else:
         with ThreadPoolExecutor(n_threads) as pool:
             parts = list(pool.map(accumulate, chunks))
-    c_sad, g_mu1, c_ssd, g_mu2 = parts[0]
+    c_sad, g_mu1, c_ssd, g_mu2, w_sum = parts[0]
     for extra in parts[1:]:
-        for acc, more in zip((c_sad, g_mu1, c_ssd, g_mu2), extra):
+        for acc, more in zip((c_sad, g_mu1, c_ssd, g_mu2, w_sum), extra):
             if acc is not None:
                 acc += more
     del parts
     scale = 1.0 / len(view_offsets)
     c_mu1, c_mu2 = c_sad, c_ssd  # reuse the buffers
     for k in range(n_labels):
-        c_mu1[k] = window_mean(cv2.addWeighted(c_sad[k], (1 - alpha_mu1) * scale / 3.0,
-                                               g_mu1[k], alpha_mu1 * scale, 0.0), window_radius)
+        c_mu1[k] = cv2.addWeighted(c_sad[k], (1 - alpha_mu1) * scale / 3.0, g_mu1[k], alpha_mu1 * scale, 0.0)
         if with_mu2:
-            c_mu2[k] = window_mean(cv2.addWeighted(c_ssd[k], (1 - alpha_mu2) * scale,
-                                               g_mu2[k], alpha_mu2 * scale, 0.0), window_radius)
+            c_mu2[k] = cv2.addWeighted(c_ssd[k], (1 - alpha_mu2) * scale, g_mu2[k], alpha_mu2 * scale, 0.0)
+        if weighted:  # weighted mean over the views instead of the plain mean
+            inv = np.float32(len(view_offsets)) / np.maximum(w_sum[k], np.float32(1e-6))
+            inv[w_sum[k] < 1e-6] = 0.0
+            c_mu1[k] *= inv
+            if with_mu2:
+                c_mu2[k] *= inv
+        c_mu1[k] = window_mean(c_mu1[k], window_radius)
+        if with_mu2:
+            c_mu2[k] = window_mean(c_mu2[k], window_radius)
     return c_mu1, c_mu2
 
 
@@ -268,11 +300,11 @@ class _Scratch:
     """Reused (H, W) float32 buffers of the inner loop (no allocation per label)."""
 
     def __init__(self, h: int, w: int) -> None:
-        self.a, self.b, self.c, self.d = (np.empty((h, w), np.float32) for _ in range(4))
+        self.a, self.b, self.c, self.d, self.w = (np.empty((h, w), np.float32) for _ in range(5))
 
 
 def _accumulate_sgsd(acc: np.ndarray, diff: np.ndarray, lam: float, tau2: float, grad_scale: float,
-                     scratch: _Scratch, squared: bool = True) -> None:
+                     scratch: _Scratch, squared: bool = True, weight: np.ndarray | None = None) -> None:
     """``acc += λ min((∂x diff)², τ2) + (1-λ) min((∂y diff)², τ2)`` (Eq. 8), with OpenCV kernels."""
     gx = cv2.Sobel(diff, cv2.CV_32F, 1, 0, dst=scratch.c, ksize=1, scale=grad_scale,
                    borderType=cv2.BORDER_REFLECT)
@@ -286,6 +318,9 @@ def _accumulate_sgsd(acc: np.ndarray, diff: np.ndarray, lam: float, tau2: float,
         np.abs(gy, out=gy)
     cv2.min(gx, float(tau2), dst=gx)
     cv2.min(gy, float(tau2), dst=gy)
+    if weight is not None:
+        cv2.multiply(gx, weight, dst=gx)
+        cv2.multiply(gy, weight, dst=gy)
     cv2.scaleAdd(gx, float(lam), acc, dst=acc)
     cv2.scaleAdd(gy, float(1.0 - lam), acc, dst=acc)
 

@@ -87,6 +87,7 @@ class DepthConfig:
     bilateral_sigma_colour: float = 0.1  # ours
     bilateral_sigma_space: float = 2.0  # ours
     view_radius: int | None = None  # use views with max(|du|,|dv|) <= this (None: all)
+    use_validity: bool = True  # weight each view by LightField.validity when the file has it
     threads: int = 2  # threads over the views in the cost stage
     # cost-slice filtering
     cost_filter: bool = True
@@ -338,6 +339,7 @@ def _run(lf, config, disp_lo, disp_hi, timer, diagnostics, progress):
     vals = timer.run("value", values) if need_mu2 else None
     offsets = _view_offsets(lf_n, config.view_radius)
     diagnostics["n_views_matched"] = len(offsets)
+    diagnostics["validity_weighted"] = bool(config.use_validity and lf_n.validity is not None)
 
     def cost():
         def view_progress(done, total):
@@ -349,7 +351,8 @@ def _run(lf, config, disp_lo, disp_hi, timer, diagnostics, progress):
             window_radius=config.window_radius, alpha_mu1=config.alpha_mu1, alpha_mu2=config.alpha_mu2,
             shift_method=config.shift_method, view_offsets=offsets, workers=config.threads,
             progress=view_progress, with_mu2=need_mu2,
-            gradient_norm="absolute" if config.cost == "jeon" else "squared")
+            gradient_norm="absolute" if config.cost == "jeon" else "squared",
+            validity=lf_n.validity if config.use_validity else None)
         if not need_mu2:
             return c_mu1
         out = combine_costs(c_mu1, c_mu2, config.alpha_mu)

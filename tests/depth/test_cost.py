@@ -79,3 +79,21 @@ def test_mu1_only_and_bad_weights(rng):
         combine_costs(c1, c1, -0.1)
     with pytest.raises(ValueError, match="gradient_norm"):
         build_cost_volumes(views, values, disp, gradient_norm="cubed")
+
+
+def test_validity_weights_ignore_a_corrupted_view(rng):
+    views, values = _plane_views(rng, 0.25)
+    views = views.copy()
+    views[0, 0] = rng.random(views[0, 0].shape)  # a dead corner view, as on a real Lytro
+    values = views.max(axis=-1)
+    disp, _ = label_disparities(-1.0, 1.0, 17)
+    validity = np.ones(views.shape[:4], np.float32)
+    validity[0, 0] = 0.0
+    plain, _ = build_cost_volumes(views, values, disp, alpha_mu1=0.0)
+    weighted, _ = build_cost_volumes(views, values, disp, alpha_mu1=0.0, validity=validity)
+    inner = (slice(4, -4), slice(4, -4))
+    assert np.mean(np.argmin(weighted, 0)[inner] == 10) >= np.mean(np.argmin(plain, 0)[inner] == 10)
+    # The dead view no longer adds its noise floor: the true label's cost drops.
+    assert weighted[10][inner].mean() < 0.8 * plain[10][inner].mean()
+    with pytest.raises(ValueError, match="validity"):
+        build_cost_volumes(views, values, disp, validity=validity[:, :, :8])

@@ -12,3 +12,12 @@ from depth.heightfield import Heightfield, load_heightfield, save_heightfield
 from depth.lightfield import LightField
 
 __all__ = ["Heightfield", "LightField", "load_heightfield", "save_heightfield"]
+
+
+def __getattr__(name: str):
+    """``depth.estimate`` and ``depth.DepthConfig``, imported on first use (OpenCV, SciPy)."""
+    if name in ("estimate", "DepthConfig"):
+        from depth import pipeline
+
+        return getattr(pipeline, name)
+    raise AttributeError(f"module 'depth' has no attribute {name!r}")

@@ -129,3 +129,9 @@ def test_curvature_calibration_without_the_module_is_a_clear_error(rng, monkeypa
     lf = LightField(_plane(rng, 0.1, n=3, size=16))
     with pytest.raises(DepthError, match="depth.calibrate"):
         estimate(lf, DepthConfig(curvature_calibration="cal.json", graph_cut=False))
+
+
+def test_estimate_is_reachable_as_depth_estimate():
+    import depth
+
+    assert depth.estimate is estimate and depth.DepthConfig is DepthConfig

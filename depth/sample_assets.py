@@ -1,8 +1,9 @@
 """The bundled sample light field and the heightfield the pipeline makes from it.
 
 ``assets/samples/skin_lightfield.npz``: a generated Lytro-like skin light field
-(:mod:`depth.synth_lightfield`: 9×9 uint8 views of 120×120 px at 40 µm, diffuse light,
-seed 2018, ground truth included) - small enough to ship (about 3 MB).
+(:mod:`depth.synth_lightfield`: 9×9 uint8 views of 128×128 px at 80 µm - a 10.2 mm patch,
+the size class the haptic loop expects - diffuse light,
+seed 2018, ground truth included) - small enough to ship (3.4 MB).
 
 ``assets/samples/skin_heightfield.npz``: ``depth.pipeline.estimate`` on that light field with the
 default :class:`~depth.pipeline.DepthConfig` (keys ``z``, ``spacing_m``, ``metadata`` and
@@ -29,7 +30,7 @@ __all__ = ["SAMPLE_LIGHTFIELD", "SAMPLE_HEIGHTFIELD", "SAMPLE_SYNTH_CONFIG", "ma
 
 SAMPLE_LIGHTFIELD = ("samples", "skin_lightfield.npz")
 SAMPLE_HEIGHTFIELD = ("samples", "skin_heightfield.npz")
-SAMPLE_SYNTH_CONFIG = SynthConfig(shape=(120, 120), n_views=9, spacing_m=40e-6, light="diffuse", seed=2018)
+SAMPLE_SYNTH_CONFIG = SynthConfig(shape=(128, 128), n_views=9, spacing_m=80e-6, light="diffuse", seed=2018)
 
 
 def make_sample_lightfield(path: str | Path | None = None) -> Path:

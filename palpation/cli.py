@@ -17,6 +17,7 @@ from typing import Sequence
 COMMANDS: dict[str, tuple[str, str]] = {
     "depth": ("depth", "light field -> disparity -> skin heightfield .npz (+ PNG preview, mesh)"),
     "bench-depth": ("bench_depth", "benchmark the depth pipeline on generated skin light fields"),
+    "bench-servo": ("bench_servo", "benchmark the servo tick (compute time) and real-time pacing"),
 }
 
 RUN_MODULE = "run"

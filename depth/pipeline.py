@@ -34,7 +34,7 @@ from depth.heightfield import Heightfield
 from depth.lightfield import LightField
 from depth.normalise import normalise_lightfield
 from depth.optimize import (confident_labels, eq12_energy, filter_cost_volume, graph_cut, subpixel_refine,
-                            weighted_median_filter, winner_takes_all)
+                            weighted_median_filter)
 from depth.refine import hole_fill, texture_mask
 
 __all__ = ["DepthConfig", "DepthError", "estimate", "PRESETS", "preset", "disparity_range",

@@ -48,22 +48,22 @@ LIGHTS = ("diffuse", "directional")
 class SynthConfig:
     """Parameters of :func:`synthesize_lightfield` (lengths in metres, disparities in px)."""
 
-    shape: tuple[int, int] = (128, 128)
-    n_views: int = 9
-    spacing_m: float = 30e-6
-    depth_per_disparity_m: float = 250e-6
-    supersample: int = 2
-    light: str = "diffuse"
-    light_azimuth_deg: float = 35.0
-    light_elevation_deg: float = 40.0
-    specular: float = 0.6
-    shininess: float = 20.0
-    view_angle_step_deg: float = 1.5
-    vignetting_view: float = 0.10
-    vignetting_radial: float = 0.08
-    noise_gain: float = 4e-4
-    noise_floor: float = 3e-3
-    exposure: float = 0.85
+    shape: tuple[int, int] = (128, 128)  # output view size (rows, cols), px
+    n_views: int = 9  # views per angular dimension (odd)
+    spacing_m: float = 30e-6  # object-side size of an output pixel
+    depth_per_disparity_m: float = 250e-6  # height per pixel of disparity
+    supersample: int = 2  # rendering grid is this much finer; views are area-downsampled
+    light: str = "diffuse"  # "diffuse" or "directional"
+    light_azimuth_deg: float = 35.0  # directional light: azimuth from +x towards +y
+    light_elevation_deg: float = 40.0  # directional light: elevation above the skin plane
+    specular: float = 0.6  # Blinn-Phong strength at oiliness 1
+    shininess: float = 20.0  # Blinn-Phong exponent
+    view_angle_step_deg: float = 1.5  # viewing-direction change between neighbouring views
+    vignetting_view: float = 0.10  # brightness loss of the corner views (fraction)
+    vignetting_radial: float = 0.08  # brightness loss at a view's corners (fraction)
+    noise_gain: float = 4e-4  # Poisson part: variance per unit signal
+    noise_floor: float = 3e-3  # Gaussian read-noise standard deviation
+    exposure: float = 0.85  # overall gain before noise and 8-bit quantisation
     seed: int = 0
     skin: SkinParameters = field(default_factory=SkinParameters)
 

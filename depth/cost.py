@@ -20,9 +20,11 @@ view:
 stage); ``C_μ2`` (Eq. 9) = ``(1 - α_μ2) C_SSD + α_μ2 C_SGSD`` on the HSV value channel after a
 bilateral filter; ``C_μ`` (Eq. 11) = ``(1 - α_μ) C_μ1 + α_μ C_μ2``.
 
-:func:`build_cost_volumes` accumulates both volumes label slice by label slice while it walks
-the views, so it holds two (L, H, W) float32 volumes and one view's spectra - never a
-(views × labels × H × W) array.
+:func:`build_cost_volumes` accumulates the terms label slice by label slice while it walks the
+views, so it holds four (L, H, W) float32 accumulators per thread and one view's spectra - never
+a (views × labels × H × W) array.  Its inner loop is the per-pixel functions below
+(:func:`sad_term`, :func:`ssd_term`, :func:`sgsd_term`) written with OpenCV kernels on reused
+buffers; a test checks that the two agree.
 """
 
 from __future__ import annotations

@@ -97,3 +97,33 @@ def test_validity_weights_ignore_a_corrupted_view(rng):
     assert weighted[10][inner].mean() < 0.8 * plain[10][inner].mean()
     with pytest.raises(ValueError, match="validity"):
         build_cost_volumes(views, values, disp, validity=validity[:, :, :8])
+
+
+def test_volume_builder_equals_the_per_pixel_equations(rng):
+    """build_cost_volumes is Eq. 6-10 written with the reference term functions, summed as means."""
+    from depth.shift import interp_shift
+
+    views, _ = _plane_views(rng, 0.1, n=3, size=20)
+    values = np.stack([[value_channel(views[u, v]) for v in range(3)] for u in range(3)])
+    disp = np.array([-0.4, 0.35])
+    kw = dict(tau1=0.05, tau2=0.002, window_radius=1, alpha_mu1=0.3, alpha_mu2=0.7, shift_method="linear")
+    c1, c2 = build_cost_volumes(views, values, disp, **kw)
+    ref, ref_v = views[1, 1], values[1, 1]
+    gx_c, gy_c = gradients(ref.mean(2))
+    vgx_c, vgy_c = gradients(ref_v)
+    offsets = [(u - 1, v - 1) for u in range(3) for v in range(3) if (u, v) != (1, 1)]
+    for k, d in enumerate(disp):
+        e1 = np.zeros((20, 20))
+        e2 = np.zeros((20, 20))
+        for du, dv in offsets:
+            lam = direction_weight(du, dv)
+            rgb = interp_shift(views[1 + du, 1 + dv], -d * du, -d * dv, "linear")
+            val = interp_shift(values[1 + du, 1 + dv], -d * du, -d * dv, "linear")
+            gx, gy = gradients(rgb.mean(2))
+            vgx, vgy = gradients(val)
+            e1 += 0.7 * sad_term(ref, rgb, 0.05) + 0.3 * sgsd_term(gx_c, gy_c, gx, gy, lam, 0.002)
+            e2 += 0.3 * ssd_term(ref_v, val, 0.05) + 0.7 * sgsd_term(vgx_c, vgy_c, vgx, vgy, lam, 0.002)
+        e1 = window_mean((e1 / len(offsets)).astype(np.float32), 1)
+        e2 = window_mean((e2 / len(offsets)).astype(np.float32), 1)
+        np.testing.assert_allclose(c1[k], e1, rtol=1e-4, atol=1e-6)
+        np.testing.assert_allclose(c2[k], e2, rtol=1e-4, atol=1e-6)

@@ -7,16 +7,26 @@ Stages, in order (:func:`decode_lenslet`):
    (this also white-balances: the white image saw a white diffuser through the same filters).
    Pixels where the white image is below ``white_floor`` of its phase's bright level (the gaps
    between lenslet images) are set to 0 and count as invalid.
-3. **Demosaicing**: OpenCV (``cv2.cvtColor`` Bayer -> RGB, edge-aware ``EA`` by default) on
-   the devignetted mosaic, which is smooth inside each lenslet image.
+3. **Demosaicing**, lenslet-aware by default (``demosaic="lenslet"``): bilinear normalised
+   convolution that averages, for each colour, only the 3x3 neighbours on the *same* lenslet
+   image that are lit; OpenCV's ``cv2.cvtColor`` Bayer -> RGB (``"EA"`` edge-aware,
+   ``"bilinear"``) is the alternative.  Measured on the synthesiser (plane of disparity 0.3 px,
+   13x13-view source): the decoded 9x9 light field's EPI slopes are 0.292 / 0.292 px
+   (horizontal / vertical) with the lenslet-aware demosaic and 0.270 / 0.256 px with OpenCV's EA,
+   whose 3x3 footprint pulls in, near the rim of each lenslet image, the neighbouring lenslet (a
+   different spatial point seen from the opposite side of the aperture) and the dark gap; inner
+   7x7: 0.298 / 0.296 against 0.296 / 0.289.  Hence the default, at about 1.5x the decode time.
 4. **Alignment and slicing, one resampling**: for lenslet (i, j) of the fitted
    :class:`~depth.lenslet_grid.LensletGrid` and angular offsets (s, t) in ``-N..N``, the sample
    at ``centre(i, j) + s * step * n + t * step * r`` (``r`` along the rows, ``n`` their downward
-   normal, ``step = pitch / ceil(pitch)`` px) is read with ``cv2.remap``.  This is the
-   rotate + scale + translate warp that puts every lenslet centre on a pixel centre, done
+   normal, ``step = pitch / ceil(pitch)`` px) is interpolated bilinearly from the four
+   neighbouring pixels *of the same lenslet* (weights renormalised; float64 coordinates).  This
+   is the rotate + scale + translate warp that puts every lenslet centre on a pixel centre, done
    lenslet by lenslet, so the hexagonal rows' half-pitch shift costs no extra interpolation and
    the angular sampling stays isotropic (a separate x/y scale would make the views' disparity
-   differ between u and v by the hex ratio's rounding).
+   differ between u and v by the hex ratio's rounding).  A plain ``cv2.remap`` here mixes
+   lenslets at the rim (the 9x9 corner views' displacement error was 0.75 px instead of 0.23 px
+   on the synthesiser) and rounds coordinates to 1/32 px.
 5. **Hex to rectangular**: along each lenslet row, samples at ``x_row = j + (i mod 2)/2``
    pitches are resampled (cubic, ``cv2.remap``) onto columns ``x_start + k * rho`` with
    ``rho = row_spacing / pitch`` (sqrt(3)/2 for a regular array): square output pixels,
@@ -26,7 +36,9 @@ Stages, in order (:func:`decode_lenslet`):
    ``n_views`` forces the size.  The corners of the kept square fall outside the round lenslet
    image: their low weight is in the validity map.
 7. **Validity**: the white image sampled like the picture, relative to its bright level, in
-   [0, 1]; 0 where it was below ``white_floor``; times a soft disc of radius pitch/2 in the
+   [0, 1]; 0 where it was below ``white_floor``; times the demosaic's completeness (the share
+   of its kernel found on the lenslet: below 1 at the rim, where the colour is biased towards
+   the centre) and the share of the bilinear footprint on the lenslet; times a soft disc of radius pitch/2 in the
    angular plane, because samples farther from the centre than half a pitch (the corners of
    the square of views) may lie on a neighbouring lenslet's image, bright but wrong.
 
@@ -73,19 +85,21 @@ class DecodeOptions:
         Sensor distance between neighbouring views (px); default ``pitch / ceil(pitch)``.
     demosaic
         ``"EA"`` (OpenCV edge-aware) or ``"bilinear"``.
-    interpolation
-        ``"linear"`` or ``"cubic"`` for the alignment resampling.
     strip_rows
         Lenslet rows resampled at once (bounds the memory of the remap maps).
+    max_gap_brightness
+        Refuse a white image when the picture's mean brightness in the white image's gaps
+        exceeds this share of its brightness at the lit centres (a white image of another
+        camera); ``None`` skips the check.
     """
 
     n_views: int | None = None
     min_view_weight: float = 0.7
     white_floor: float = 0.05
     angular_step_px: float | None = None
-    demosaic: str = "EA"
-    interpolation: str = "linear"
-    strip_rows: int = 48
+    demosaic: str = "lenslet"
+    strip_rows: int = 24
+    max_gap_brightness: float | None = 0.5
 
     def check(self) -> None:
         if self.n_views is not None and (self.n_views < 3 or self.n_views % 2 == 0):
@@ -96,10 +110,8 @@ class DecodeOptions:
             raise DecodeError(f"white_floor must be in (0, 1), got {self.white_floor}")
         if self.angular_step_px is not None and not 0.2 <= self.angular_step_px <= 5.0:
             raise DecodeError(f"angular_step_px must be in [0.2, 5] px, got {self.angular_step_px}")
-        if self.demosaic not in ("EA", "bilinear"):
-            raise DecodeError(f"demosaic must be 'EA' or 'bilinear', got {self.demosaic!r}")
-        if self.interpolation not in ("linear", "cubic"):
-            raise DecodeError(f"interpolation must be 'linear' or 'cubic', got {self.interpolation!r}")
+        if self.demosaic not in ("lenslet", "EA", "bilinear"):
+            raise DecodeError(f"demosaic must be 'lenslet', 'EA' or 'bilinear', got {self.demosaic!r}")
         if self.strip_rows < 1:
             raise DecodeError(f"strip_rows must be positive, got {self.strip_rows}")
 
@@ -107,6 +119,21 @@ class DecodeOptions:
 def _normalise(image: np.ndarray, black: float, white_level: float) -> np.ndarray:
     out = (np.asarray(image, np.float32) - np.float32(black)) / np.float32(white_level - black)
     return np.clip(out, 0.0, None, out=out)
+
+
+def _gap_brightness(raw_n: np.ndarray, white_n: np.ndarray) -> float:
+    """Mean picture brightness in the white image's gaps over that in its lit lenslet centres.
+
+    The picture was taken through the same lenslets, so its gaps are dark too: 0.015 on the
+    synthesiser, against 0.86-0.94 for a white image of a camera whose grid is shifted by a few
+    pixels or has another pitch.  (Sampled on every 4th row and column.)"""
+    r, w = raw_n[::4, ::4], white_n[::4, ::4]
+    level = float(np.percentile(w, 99.0))
+    gap, lit = w < 0.05 * level, w > 0.5 * level
+    if not gap.any() or not lit.any():
+        return 0.0
+    lit_mean = float(r[lit].mean())
+    return float(r[gap].mean()) / lit_mean if lit_mean > 0 else 0.0
 
 
 def _devignette(raw_n: np.ndarray, white_n: np.ndarray, floor: float) -> tuple[np.ndarray, float]:
@@ -134,6 +161,72 @@ def _demosaic(ratio: np.ndarray, bayer: str, method: str) -> np.ndarray:
     return rgb.astype(np.float32) * np.float32(1.0 / 65535.0)
 
 
+#: Bayer pattern -> channel (0 R, 1 G, 2 B) of the 2x2 phases, row-major.
+_PHASE_CHANNELS = {"RGGB": ((0, 1), (1, 2)), "BGGR": ((2, 1), (1, 0)), "GRBG": ((1, 0), (2, 1)), "GBRG": ((1, 2), (0, 1))}
+_BILINEAR = np.array([[1.0, 2.0, 1.0], [2.0, 4.0, 2.0], [1.0, 2.0, 1.0]], np.float32) / 16.0
+
+
+def _demosaic_lenslet(ratio: np.ndarray, usable: np.ndarray, labels: np.ndarray, bayer: str,
+                      out: np.ndarray, strip_rows: int = 256) -> np.ndarray:
+    """Bilinear demosaicing that only averages pixels of the same lenslet image.
+
+    Normalised convolution with the bilinear Bayer kernel: for each colour, the weighted mean
+    of the 3x3 neighbours of that colour that lie on the same lenslet (``labels``) and are lit
+    (``usable``).  Inside a lenslet image this is exactly bilinear demosaicing; near its edge it
+    does not pull in the neighbouring lenslet (another spatial point, seen from the opposite
+    side of the aperture) or the dark gap.  Writes RGB into ``out`` (H, W, 3) and returns each
+    pixel's completeness:
+    the smallest share, over the colours, of the full kernel weight that was available (1 inside
+    a lenslet image; below 1 at its rim, where the one-sided neighbours pull the colour towards
+    the lenslet centre, i.e. towards a smaller disparity; 0 where a colour had no neighbour).
+    Computed in strips of ``strip_rows`` rows (even) to bound memory.
+    """
+    h, w = ratio.shape
+    channels = _PHASE_CHANNELS[bayer]
+    # full kernel weight of colour c around a pixel of phase (py, px), all neighbours present
+    full = np.zeros((2, 2, 3), np.float32)
+    for py in (0, 1):
+        for px in (0, 1):
+            for dy in (-1, 0, 1):
+                for dx in (-1, 0, 1):
+                    full[py, px, channels[(py + dy) % 2][(px + dx) % 2]] += _BILINEAR[dy + 1, dx + 1]
+    rgb = out
+    completeness = np.empty((h, w), np.float32)
+    strip_rows += strip_rows % 2
+    for top in range(0, h, strip_rows):
+        bottom = min(top + strip_rows, h)
+        lo, hi = max(top - 1, 0), min(bottom + 1, h)  # one halo row each side
+        pad = np.pad(ratio[lo:hi], ((top - lo == 0, bottom == hi), (1, 1)))
+        pad_ok = np.pad(usable[lo:hi], ((top - lo == 0, bottom == hi), (1, 1)))
+        pad_lab = np.pad(labels[lo:hi], ((top - lo == 0, bottom == hi), (1, 1)), constant_values=-1)
+        n = bottom - top
+        centre_lab = labels[top:bottom]
+        num = np.zeros((3, n, w), np.float32)
+        den = np.zeros((3, n, w), np.float32)
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                sl = (slice(1 + dy, 1 + dy + n), slice(1 + dx, 1 + dx + w))
+                weight = ((pad_lab[sl] == centre_lab) & pad_ok[sl]).astype(np.float32)
+                weight *= _BILINEAR[dy + 1, dx + 1]
+                contrib = weight * pad[sl]
+                for py in (0, 1):
+                    for px in (0, 1):
+                        c = channels[(py + dy) % 2][(px + dx) % 2]
+                        num[c, py::2, px::2] += contrib[py::2, px::2]
+                        den[c, py::2, px::2] += weight[py::2, px::2]
+        share = np.empty((n, w), np.float32)
+        share.fill(np.inf)
+        for py in (0, 1):
+            for px in (0, 1):
+                for c in range(3):
+                    np.minimum(share[py::2, px::2], den[c, py::2, px::2] / full[py, px, c], out=share[py::2, px::2])
+        completeness[top:bottom] = np.where(usable[top:bottom], share, 0.0)
+        np.divide(num, den, out=num, where=den > 0)
+        num[den <= 0] = 0.0
+        rgb[top:bottom] = num.transpose(1, 2, 0)
+    return completeness
+
+
 def _lenslet_ranges(grid: LensletGrid, margin: float) -> tuple[int, int, int, int]:
     """Rows i_lo..i_hi and columns j_lo..j_hi of lenslets whose centres lie ``margin`` px inside."""
     h, w = grid.image_shape
@@ -156,8 +249,8 @@ def _lenslet_ranges(grid: LensletGrid, margin: float) -> tuple[int, int, int, in
 
 
 def _sample_maps(grid: LensletGrid, rows: np.ndarray, cols: np.ndarray, offsets: np.ndarray,
-                 step: float) -> tuple[np.ndarray, np.ndarray]:
-    """cv2.remap maps (len(rows) * len(cols), n_ang**2) of sample positions (see stage 4)."""
+                 step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sensor (x, y) of the samples (len(rows) * len(cols), n_ang**2) and each lenslet's label."""
     pitch = grid.pitch_px
     rx, ry = grid.step_col_xy[0] / pitch, grid.step_col_xy[1] / pitch
     nx, ny = -ry, rx
@@ -167,7 +260,39 @@ def _sample_maps(grid: LensletGrid, rows: np.ndarray, cols: np.ndarray, offsets:
     ss, tt = ss.ravel() * step, tt.ravel() * step
     map_x = cx[:, None] + ss[None, :] * nx + tt[None, :] * rx
     map_y = cy[:, None] + ss[None, :] * ny + tt[None, :] * ry
-    return map_x.astype(np.float32), map_y.astype(np.float32)
+    labels = ((ii.ravel() + 4096) * 8192 + (jj.ravel() + 4096)).astype(np.int32)
+    return map_x, map_y, labels
+
+
+def _gather_own_lenslet(image: np.ndarray, usable_labels: np.ndarray, map_x: np.ndarray, map_y: np.ndarray,
+                        own: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bilinear samples of ``image`` (H, W, C) at (map_x, map_y) from the sample's own lenslet only.
+
+    ``usable_labels`` holds each pixel's lenslet label, or -1 where the pixel is not usable.  The
+    four neighbours are weighted bilinearly (float64 coordinates, exact) and kept only when
+    their label is the sample's ``own``; the weights are then renormalised.  Returns the samples
+    (..., C) and the kept share of the bilinear weight (1 deep inside a lenslet image, less
+    where the footprint leaves it, 0 outside)."""
+    h, w = usable_labels.shape
+    x0 = np.clip(np.floor(map_x).astype(np.int64), 0, w - 2)
+    y0 = np.clip(np.floor(map_y).astype(np.int64), 0, h - 2)
+    fx = np.clip(map_x - x0, 0.0, 1.0).astype(np.float32)
+    fy = np.clip(map_y - y0, 0.0, 1.0).astype(np.float32)
+    base = y0 * w + x0
+    flat_lab = usable_labels.ravel()
+    flat = image.reshape(h * w, image.shape[2])
+    acc = np.zeros(map_x.shape + (image.shape[2],), np.float32)
+    total = np.zeros(map_x.shape, np.float32)
+    own = own[:, None]
+    for dy in (0, 1):
+        for dx in (0, 1):
+            idx = base + (dy * w + dx)
+            weight = (fx if dx else 1.0 - fx) * (fy if dy else 1.0 - fy)
+            weight *= flat_lab[idx] == own
+            total += weight
+            acc += weight[..., None] * flat[idx]
+    acc /= np.maximum(total, 1e-12)[..., None]
+    return acc, total
 
 
 def _choose_views(weights: np.ndarray, options: DecodeOptions) -> int:
@@ -251,10 +376,14 @@ def decode_lenslet(raw: np.ndarray, white: np.ndarray, bayer: str = "BGGR", blac
 
     raw_n = _normalise(raw, black, white_level)
     white_n = _normalise(white, black, white_level)
+    gap_ratio = _gap_brightness(raw_n, white_n)
+    if options.max_gap_brightness is not None and gap_ratio > options.max_gap_brightness:
+        raise DecodeError(
+            f"the picture is bright where the white image has gaps between lenslets ({100 * gap_ratio:.0f} % of "
+            f"the lit level, limit {100 * options.max_gap_brightness:.0f} %): the white image's lenslet grid does "
+            f"not match the picture's, a white image of another camera?")
     ratio, clipped = _devignette(raw_n, white_n, options.white_floor)
     del raw_n
-    rgb = _demosaic(ratio, bayer, options.demosaic)
-    del ratio
     weight_image = np.clip(grey_white(white_n), 0.0, 1.0)
     weight_image[weight_image < options.white_floor] = 0.0
     del white_n
@@ -262,14 +391,24 @@ def decode_lenslet(raw: np.ndarray, white: np.ndarray, bayer: str = "BGGR", blac
     i_lo, i_hi, j_lo, j_hi = _lenslet_ranges(grid, margin=half * step + 2.0)
     rows = np.arange(i_lo, i_hi + 1)
     cols = np.arange(j_lo, j_hi + 1)
+    labels = grid.labels()
+    # colour and white weight side by side: one gather fetches all four per neighbour
+    rgbw = np.empty(ratio.shape + (4,), np.float32)
+    if options.demosaic == "lenslet":
+        weight_image *= _demosaic_lenslet(ratio, weight_image > 0, labels, bayer, out=rgbw[..., :3])
+    else:
+        rgbw[..., :3] = _demosaic(ratio, bayer, options.demosaic)
+    rgbw[..., 3] = weight_image
+    usable_labels = np.where(weight_image > 0, labels, -1).astype(np.int32)
+    del labels, ratio, weight_image
     # mean weight per view from every 4th lenslet row, to choose the kept views first
-    mx, my = _sample_maps(grid, rows[::4], cols, offsets, step)
-    mean_w = cv2.remap(weight_image, mx, my, cv2.INTER_LINEAR).mean(axis=0).reshape(n_ang, n_ang)
+    mx, my, own = _sample_maps(grid, rows[::4], cols, offsets, step)
+    white_s, share = _gather_own_lenslet(rgbw[..., 3:], usable_labels, mx, my, own)
+    mean_w = (white_s[..., 0] * share).mean(axis=0).reshape(n_ang, n_ang)
     keep = _choose_views(mean_w, options)
     first = (n_ang - keep) // 2
     kept = offsets[first:first + keep]
 
-    interp = cv2.INTER_CUBIC if options.interpolation == "cubic" else cv2.INTER_LINEAR
     n_i, n_j = rows.size, cols.size
     hex_views = np.empty((keep, keep, n_i, n_j, 3), np.float32)
     hex_weight = np.empty((keep, keep, n_i, n_j), np.float32)
@@ -280,13 +419,13 @@ def decode_lenslet(raw: np.ndarray, white: np.ndarray, bayer: str = "BGGR", blac
         starts = tqdm(starts, desc="decode: slicing lenslets", unit="strip", leave=False)
     for s0 in starts:
         chunk = rows[s0:s0 + options.strip_rows]
-        mx, my = _sample_maps(grid, chunk, cols, kept, step)
-        samples = cv2.remap(rgb, mx, my, interp, borderMode=cv2.BORDER_REPLICATE)
-        weights = cv2.remap(weight_image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-        samples = samples.reshape(chunk.size, n_j, keep, keep, 3)
-        hex_views[:, :, s0:s0 + chunk.size] = samples.transpose(2, 3, 0, 1, 4)
-        hex_weight[:, :, s0:s0 + chunk.size] = weights.reshape(chunk.size, n_j, keep, keep).transpose(2, 3, 0, 1)
-    del rgb, weight_image
+        mx, my, own = _sample_maps(grid, chunk, cols, kept, step)
+        samples, share = _gather_own_lenslet(rgbw, usable_labels, mx, my, own)
+        rgb_s = samples[..., :3].reshape(chunk.size, n_j, keep, keep, 3)
+        hex_views[:, :, s0:s0 + chunk.size] = rgb_s.transpose(2, 3, 0, 1, 4)
+        weights = (samples[..., 3] * share).reshape(chunk.size, n_j, keep, keep)
+        hex_weight[:, :, s0:s0 + chunk.size] = weights.transpose(2, 3, 0, 1)
+    del usable_labels, rgbw
 
     # stage 5: hex rows -> rectangular columns of square pixels
     rho = grid.row_spacing_px / pitch
@@ -313,9 +452,10 @@ def decode_lenslet(raw: np.ndarray, white: np.ndarray, bayer: str = "BGGR", blac
     meta["decode"] = {
         "grid": grid.to_json(), "pitch_px": pitch, "rotation_rad": grid.rotation_rad,
         "row_spacing_px": grid.row_spacing_px, "angular_step_px": step, "views_per_lenslet": n_ang,
-        "lenslet_row0": int(i_lo), "lenslet_col0": int(j_lo), "row_coord0": float(j_lo + x_start),
+        "lenslet_row0": int(i_lo), "lenslet_col0": int(j_lo),
+        "first_row_shifted": bool(LensletGrid.row_is_shifted(i_lo)), "row_coord0": float(j_lo + x_start),
         "row_ratio": float(rho), "bayer": bayer, "black": float(black), "white_level": float(white_level),
-        "clipped_fraction": clipped, "options": asdict(options),
+        "clipped_fraction": clipped, "gap_brightness": gap_ratio, "options": asdict(options),
         "mean_view_weight": mean_w[first:first + keep, first:first + keep].round(4).tolist(),
     }
     try:

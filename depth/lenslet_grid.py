@@ -95,6 +95,11 @@ class LensletGrid:
         """2x2 matrix whose columns are the lattice vectors (m, i) -> xy."""
         return np.array([self.step_col_xy, self.step_row_xy], dtype=np.float64).T
 
+    @staticmethod
+    def row_is_shifted(i: np.ndarray) -> np.ndarray:
+        """Whether lenslet row ``i`` is one of the rows shifted +half a pitch (odd ``i``)."""
+        return np.mod(np.asarray(i), 2) == 1
+
     def centres(self, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Sensor (x, y) of lenslets at rows ``i``, columns ``j`` (broadcast)."""
         i = np.asarray(i, dtype=np.float64)
@@ -136,6 +141,27 @@ class LensletGrid:
         # the 2x2 cell's corners always include the nearest point of a lattice with a
         # reduced basis whose angle is about 60 degrees (checked in fit_lenslet_grid)
         return best_i, best_m + np.floor_divide(best_i, 2)
+
+    def label_image(self, strip_rows: int = 256) -> np.ndarray:
+        """int32 (H, W): an id of the lenslet nearest each pixel (equal ids = same lenslet)."""
+        h, w = self.image_shape
+        labels = np.empty((h, w), np.int32)
+        xs = np.arange(w, dtype=np.float64)
+        for top in range(0, h, strip_rows):
+            rows = np.arange(top, min(top + strip_rows, h), dtype=np.float64)
+            py, px = np.meshgrid(rows, xs, indexing="ij")
+            i, j = self.nearest(px, py)
+            labels[top:top + rows.size] = ((i + 4096) * 8192 + (j + 4096)).astype(np.int32)
+        return labels
+
+    def labels(self) -> np.ndarray:
+        """:meth:`label_image`, cached for the last few grids (it is per white image, like the grid)."""
+        key = (self.origin_xy, self.step_col_xy, self.step_row_xy, self.image_shape)
+        if key not in _LABEL_CACHE:
+            if len(_LABEL_CACHE) >= 2:
+                _LABEL_CACHE.pop(next(iter(_LABEL_CACHE)))
+            _LABEL_CACHE[key] = self.label_image()
+        return _LABEL_CACHE[key]
 
     def to_json(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
@@ -208,12 +234,17 @@ def estimate_pitch_rotation(grey: np.ndarray, crop: int = 1024) -> tuple[float, 
 
 def _peaks(grey: np.ndarray, pitch: float) -> np.ndarray:
     """Sub-pixel (x, y) of the lenslet images' centres in ``grey`` (see the module docstring)."""
+    import cv2
     from scipy import ndimage
+
+    def blur(image: np.ndarray, sigma: float) -> np.ndarray:
+        return cv2.GaussianBlur(image, (0, 0), sigmaX=sigma, sigmaY=sigma, borderType=cv2.BORDER_REPLICATE)
 
     # divide out the main lens's vignetting (scales of many lenslets), whose gradient would
     # pull every centroid towards the sensor centre, then smooth the lenslet images
-    flat = grey / np.maximum(ndimage.gaussian_filter(grey, sigma=2.0 * pitch, mode="nearest"), 1e-6)
-    smooth = ndimage.gaussian_filter(flat, sigma=max(pitch / 5.0, 0.8), mode="nearest")
+    grey = grey.astype(np.float32)
+    flat = grey / np.maximum(blur(grey, 2.0 * pitch), 1e-6)
+    smooth = blur(flat, max(pitch / 5.0, 0.8))
     size = max(3, int(round(pitch * 0.6)) | 1)
     local_max = ndimage.maximum_filter(smooth, size=size, mode="nearest")
     level = float(np.percentile(smooth, 99.0))
@@ -315,6 +346,7 @@ def fit_lenslet_grid(white: np.ndarray, pitch_hint: float | None = None,
 
 
 _MEMORY_CACHE: dict[str, LensletGrid] = {}
+_LABEL_CACHE: dict[tuple, np.ndarray] = {}
 _MEMORY_CACHE_SIZE = 8
 
 

@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "depth": ("depth", "light field -> disparity -> skin heightfield .npz (+ PNG preview, mesh)"),
     "bench-depth": ("bench_depth", "benchmark the depth pipeline on generated skin light fields"),
     "bench-servo": ("bench_servo", "benchmark the servo tick (compute time) and real-time pacing"),
+    "calibrate": ("calibrate", "field-curvature calibration (Eq. 4) from a checkerboard light field"),
 }
 
 RUN_MODULE = "run"

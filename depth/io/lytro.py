@@ -125,7 +125,8 @@ def read_lfp(path: str | os.PathLike, white_image: str | os.PathLike | None = No
         white_source = str(white_image)
     elif white_images is not None:
         chosen = select_white_image(Path(white_images), info.zoom_step, info.focus_step, info.serial)
-        if chosen.width is not None and chosen.height is not None and (chosen.height, chosen.width) != (info.height, info.width):
+        declared = (chosen.height, chosen.width)
+        if None not in declared and declared != (info.height, info.width):
             raise LightFieldFormatError(f"{chosen.raw_path}: white image is {chosen.width}x{chosen.height}, "
                                         f"the picture {info.width}x{info.height}")
         white = read_white_image(chosen.raw_path, info.height, info.width, info.bits, max_pixels)
@@ -146,6 +147,12 @@ def read_lfp(path: str | os.PathLike, white_image: str | os.PathLike | None = No
                             options=options, cache_dir=cache_dir, metadata=meta, progress=progress)
     except DecodeError as exc:
         raise LightFieldFormatError(f"{path}: {exc}") from exc
+    decode = lf.metadata["decode"]
     if info.pixel_pitch_m:
-        lf.metadata["pixel_pitch_m"] = info.pixel_pitch_m * lf.metadata["decode"]["row_spacing_px"]
+        lf.metadata["pixel_pitch_m"] = info.pixel_pitch_m * decode["row_spacing_px"]
+    if "focal_length_m" in meta and meta.get("f_number"):
+        # nominal: the lenslet image spans the exit pupil (f / N); neighbouring views are one
+        # angular step of the pitch apart (a thin-lens estimate, not a calibration)
+        lf.metadata["baseline_nominal_m"] = (meta["focal_length_m"] / meta["f_number"]
+                                             * decode["angular_step_px"] / decode["pitch_px"])
     return lf

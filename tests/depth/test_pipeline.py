@@ -135,3 +135,17 @@ def test_estimate_is_reachable_as_depth_estimate():
     import depth
 
     assert depth.estimate is estimate and depth.DepthConfig is DepthConfig
+
+
+def test_curvature_calibration_is_subtracted_from_the_disparity(rng, tmp_path):
+    calibrate = pytest.importorskip("depth.calibrate")
+    cal = calibrate.FieldCurvature(shape=(24, 24), degree=2, reference="affine", exponents=[(2, 0), (0, 2)],
+                                   coefficients={"horizontal": np.array([0.05, 0.0]),
+                                                 "vertical": np.array([0.0, 0.03])},
+                                   delta_o={"horizontal": np.zeros(3), "vertical": np.zeros(3)})
+    path = calibrate.save_calibration(cal, tmp_path / "cal.npz")
+    lf = LightField(_plane(rng, 0.2, n=3, size=24))
+    plain, _, _ = estimate(lf)
+    corrected, hf, _ = estimate(lf, DepthConfig(curvature_calibration=str(path)))
+    np.testing.assert_allclose(plain - corrected, cal.g("both", (24, 24)), atol=1e-5)
+    assert hf.shape == (24, 24)

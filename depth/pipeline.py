@@ -159,6 +159,7 @@ PRESETS: dict[str, dict[str, Any]] = {
                 "hole_filling": False},
     "fast": {"shift_method": "linear", "view_radius": 2},
     "jeon": {"cost": "jeon", "n_labels": 100, "alpha_mu1": 0.5, "filter_radius": 5, "graph_cut": True,
+             "lambda1": 1e-4, "lambda2": 1e-4,  # best of a sweep 1e-4..5e-3 for this cost
              "smooth_truncation": 4.0, "weighted_median": True, "hole_filling": False},
 }
 

@@ -149,3 +149,14 @@ def test_curvature_calibration_is_subtracted_from_the_disparity(rng, tmp_path):
     corrected, hf, _ = estimate(lf, DepthConfig(curvature_calibration=str(path)))
     np.testing.assert_allclose(plain - corrected, cal.g("both", (24, 24)), atol=1e-5)
     assert hf.shape == (24, 24)
+
+
+def test_estimate_is_deterministic_and_reports_progress(rng):
+    lf = LightField(_plane(rng, -0.2, n=5, size=24))
+    calls = []
+    a, _, _ = estimate(lf, DepthConfig(threads=2), progress=lambda stage, f: calls.append((stage, f)))
+    b, _, _ = estimate(lf, DepthConfig(threads=2))
+    np.testing.assert_array_equal(a, b)
+    finished = [stage for stage, f in calls if f == 1.0]
+    assert finished[:3] == ["normalise", "value", "cost"] and finished[-1] == "heightfield"
+    assert any(stage == "cost" and 0 < f < 1 for stage, f in calls)  # per-view progress

@@ -234,7 +234,7 @@ def build_cost_volumes(
             shifter = make_shifter(stack, shift_method, max_shift, 1)
             for k, disp in enumerate(disparities):
                 # Δl = d κ (s_c - s): sample view s at l - disp * (du, dv).
-                planes = [np.ascontiguousarray(p) for p in shifter.shift_planes(-disp * du, -disp * dv)]
+                planes = shifter.shift_planes(-disp * du, -disp * dv)  # row-strided views are fine for OpenCV
                 r, g, b = planes[:3]
                 if weighted:
                     wgt = cv2.multiply(np.clip(planes[-1], 0.0, 1.0), ref_w, dst=scratch.w)

@@ -37,7 +37,8 @@ from depth.optimize import (confident_labels, eq12_energy, filter_cost_volume, g
                             weighted_median_filter)
 from depth.refine import hole_fill, texture_mask
 
-__all__ = ["DepthConfig", "DepthError", "estimate", "PRESETS", "preset", "disparity_range",
+__all__ = ["DepthConfig", "DepthError", "estimate", "PRESETS", "preset", "disparity_range", "label_count",
+           "DEFAULT_N_LABELS",
            "disparity_to_height", "DEFAULT_DISPARITY_RANGE", "DEFAULT_SPACING_M",
            "DEFAULT_DEPTH_PER_DISPARITY_M", "STAGES"]
 
@@ -46,6 +47,8 @@ DEFAULT_DISPARITY_RANGE = (-1.0, 1.0)
 #: Object-side pixel size assumed when the metadata has none (m): a first-generation Lytro at
 #: macro distance over a finger, as in :mod:`depth.synth_lightfield`.
 DEFAULT_SPACING_M = 30e-6
+#: Number of disparity labels (the paper's "d = 25").
+DEFAULT_N_LABELS = 25
 #: Height per pixel of disparity assumed when unknown (m), same geometry.
 DEFAULT_DEPTH_PER_DISPARITY_M = 250e-6
 
@@ -73,7 +76,7 @@ class DepthConfig:
     # labels (None: metadata disp_min/disp_max, else DEFAULT_DISPARITY_RANGE)
     disp_min: float | None = None
     disp_max: float | None = None
-    n_labels: int = 25  # paper: "d = 25"
+    n_labels: int | None = None  # None: metadata "n_labels", else DEFAULT_N_LABELS (paper: "d = 25")
     # cost volumes (Eq. 5-11)
     cost: str = "mu"  # "mu" (Eq. 11), "mu1" (Eq. 6 only), "jeon" (SAD + |∇| difference)
     shift_method: str = "phase"  # Eq. 5; "cubic" / "linear" interpolation are faster
@@ -124,7 +127,7 @@ class DepthConfig:
     def __post_init__(self) -> None:
         if self.cost not in ("mu", "mu1", "jeon"):
             raise DepthError(f"DepthConfig.cost must be 'mu', 'mu1' or 'jeon', got {self.cost!r}")
-        if self.n_labels < 3:
+        if self.n_labels is not None and self.n_labels < 3:
             raise DepthError(f"DepthConfig.n_labels must be at least 3, got {self.n_labels}")
         if (self.disp_min is None) != (self.disp_max is None):
             raise DepthError("DepthConfig.disp_min and disp_max must be given together")
@@ -182,6 +185,22 @@ def disparity_range(lf: LightField, config: DepthConfig) -> tuple[float, float]:
             raise DepthError(f"metadata disparity range [{lo}, {hi}] is empty")
         return lo, hi
     return DEFAULT_DISPARITY_RANGE
+
+
+def label_count(lf: LightField, config: DepthConfig) -> int:
+    """Labels: the config's, else the metadata's ``n_labels``, else :data:`DEFAULT_N_LABELS`."""
+    if config.n_labels is not None:
+        return int(config.n_labels)
+    value = lf.metadata.get("n_labels")
+    if value is None:
+        return DEFAULT_N_LABELS
+    try:
+        count = int(value)
+    except (TypeError, ValueError) as exc:
+        raise DepthError(f"metadata n_labels must be an integer, got {value!r}") from exc
+    if count < 3:
+        raise DepthError(f"metadata n_labels must be at least 3, got {count}")
+    return count
 
 
 def _spacing(lf: LightField, config: DepthConfig) -> tuple[float, float]:
@@ -246,8 +265,6 @@ class _StageTimer:
 
 
 def _check_input(lf: LightField, config: DepthConfig, n_labels: int) -> None:
-    if not isinstance(lf, LightField):
-        raise DepthError(f"estimate() needs a depth.lightfield.LightField, got {type(lf).__name__}")
     u, v, h, w, _ = lf.views.shape
     if u * v < 3:
         raise DepthError(f"depth needs at least 3 views (a centre and two others), got {u}x{v}")
@@ -305,19 +322,22 @@ def estimate(lightfield: LightField, config: DepthConfig | None = None,
     """
     config = config or DepthConfig()
     lf = lightfield
-    _check_input(lf, config, config.n_labels)
+    if not isinstance(lf, LightField):
+        raise DepthError(f"estimate() needs a depth.lightfield.LightField, got {type(lf).__name__}")
+    n_labels = label_count(lf, config)
+    _check_input(lf, config, n_labels)
     disp_lo, disp_hi = disparity_range(lf, config)
     diagnostics: dict[str, Any] = {"config": asdict(config)}
     timer = _StageTimer(diagnostics, progress, track_memory)
     try:
-        return _run(lf, config, disp_lo, disp_hi, timer, diagnostics, progress)
+        return _run(lf, config, n_labels, disp_lo, disp_hi, timer, diagnostics, progress)
     finally:
         timer.close()
 
 
-def _run(lf, config, disp_lo, disp_hi, timer, diagnostics, progress):
-    disparities, kappa = label_disparities(disp_lo, disp_hi, config.n_labels)
-    diagnostics.update(disp_min=disp_lo, disp_max=disp_hi, n_labels=config.n_labels, label_step_px=kappa)
+def _run(lf, config, n_labels, disp_lo, disp_hi, timer, diagnostics, progress):
+    disparities, kappa = label_disparities(disp_lo, disp_hi, n_labels)
+    diagnostics.update(disp_min=disp_lo, disp_max=disp_hi, n_labels=n_labels, label_step_px=kappa)
 
     def normalise():
         out = normalise_lightfield(lf, config.normalise, **config.normalise_options)
@@ -377,7 +397,7 @@ def _run(lf, config, disp_lo, disp_hi, timer, diagnostics, progress):
                                  config.smooth_truncation) for k, lab in (("wta", anchor), ("graph_cut", labels))}
         diagnostics["eq12_energy"] = energy
     if config.weighted_median:
-        labels = timer.run("wmf", lambda: weighted_median_filter(labels, config.n_labels, ref,
+        labels = timer.run("wmf", lambda: weighted_median_filter(labels, n_labels, ref,
                                                                  config.wmf_radius, config.wmf_eps))
     if config.subpixel:
         fractional = timer.run("subpixel", lambda: subpixel_refine(volume, labels))
@@ -401,7 +421,7 @@ def _run(lf, config, disp_lo, disp_hi, timer, diagnostics, progress):
                                                                     DEFAULT_DEPTH_PER_DISPARITY_M))
         meta = {"source": lf.metadata.get("source", "unknown"), "generator": "depth.pipeline",
                 "depth_per_disparity_m": dpd, "disp_min": disp_lo, "disp_max": disp_hi,
-                "n_labels": config.n_labels, "normalise": config.normalise, "cost": config.cost,
+                "n_labels": n_labels, "normalise": config.normalise, "cost": config.cost,
                 "shift_method": config.shift_method,
                 "scale_assumed": "depth_per_disparity_m" not in lf.metadata and config.depth_per_disparity_m is None}
         return Heightfield(z=disparity_to_height(disparity, dpd), spacing_m=_spacing(lf, config), metadata=meta)

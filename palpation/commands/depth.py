@@ -23,7 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output", type=Path, required=True, help="heightfield .npz to write")
     parser.add_argument("--disparity-range", nargs=2, type=float, metavar=("MIN", "MAX"),
                         help="disparity range in px (default: the file's metadata, else -1 1)")
-    parser.add_argument("--labels", type=int, default=None, help="number of disparity labels (default 25)")
+    parser.add_argument("--labels", type=int, default=None, help="number of disparity labels (default: metadata n_labels, else 25)")
     parser.add_argument("--method", choices=sorted(PRESETS), default="paper",
                         help="paper (default), jeon (baseline) or wta_mu1")
     parser.add_argument("--shift", choices=SHIFTS, default=None, help="sub-pixel shift (default phase, Eq. 5)")

@@ -6,8 +6,8 @@ from scipy import ndimage
 
 from depth.heightfield import Heightfield
 from depth.lightfield import LightField, LightFieldError
-from depth.pipeline import (DEFAULT_DISPARITY_RANGE, DepthConfig, DepthError, disparity_range,
-                            disparity_to_height, estimate, preset)
+from depth.pipeline import (DEFAULT_DISPARITY_RANGE, DEFAULT_N_LABELS, DepthConfig, DepthError, disparity_range,
+                            disparity_to_height, estimate, label_count, preset)
 from depth.synth_lightfield import SynthConfig, synthesize_lightfield, warp_view
 
 
@@ -58,6 +58,12 @@ def test_disparity_range_from_config_metadata_or_default(rng):
     assert disparity_range(lf, DepthConfig(disp_min=-0.3, disp_max=0.3)) == (-0.3, 0.3)
     _, _, diag = estimate(lf, DepthConfig(n_labels=11, graph_cut=False))
     assert diag["label_step_px"] == pytest.approx(0.25)
+    assert label_count(lf, DepthConfig()) == DEFAULT_N_LABELS == 25
+    lf.metadata["n_labels"] = 41
+    assert label_count(lf, DepthConfig()) == 41 and label_count(lf, DepthConfig(n_labels=9)) == 9
+    lf.metadata["n_labels"] = "many"
+    with pytest.raises(DepthError, match="n_labels"):
+        estimate(lf)
 
 
 def test_heightfield_scale_from_metadata(rng):

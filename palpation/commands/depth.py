@@ -21,6 +21,8 @@ SHIFTS = ("phase", "cubic", "linear")
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("lightfield", type=Path, help="light field: folder of views, .npz, .lfp/.lfr, ESLF .png")
     parser.add_argument("-o", "--output", type=Path, required=True, help="heightfield .npz to write")
+    parser.add_argument("--white-image", default=None, help="white image of a raw .lfp / lenslet image")
+    parser.add_argument("--white-images", default=None, help="camera calibration folder (MOD_*) of a raw .lfp")
     parser.add_argument("--disparity-range", nargs=2, type=float, metavar=("MIN", "MAX"),
                         help="disparity range in px (default: the file's metadata, else -1 1)")
     parser.add_argument("--labels", type=int, default=None, help="number of disparity labels (default: metadata n_labels, else 25)")
@@ -83,7 +85,11 @@ def run(args: argparse.Namespace) -> int:
     if args.output.suffix.lower() != ".npz":
         raise ValueError(f"--output must end in .npz, got {args.output.name!r}")
     config = _config(args)
-    lf = read_lightfield(args.lightfield)
+    options = {key: value for key, value in (("white_image", args.white_image),
+                                             ("white_images", args.white_images)) if value}
+    if options or args.lightfield.suffix.lower() in (".lfp", ".lfr"):
+        options["progress"] = not args.quiet  # the raw decoder's own bar
+    lf = read_lightfield(args.lightfield, **options)
     bar = tqdm(total=len(STAGES), desc="depth", unit="stage", disable=args.quiet, file=sys.stderr)
     seen: set[str] = set()
 

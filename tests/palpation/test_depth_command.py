@@ -56,3 +56,20 @@ def test_bench_depth_command_writes_markdown_and_json(tmp_path, capsys):
         assert all(0 <= m["badpix_007"] <= 1 for m in light.values())
     assert "| paper |" in (tmp_path / "depth_bench.md").read_text()
     assert (tmp_path / "depth_bench.png").stat().st_size > 1000
+
+
+def test_depth_command_reads_a_raw_lytro_picture_end_to_end(tmp_path):
+    from depth.lenslet_synth import SynthCamera, synthesise_raw, synthetic_lfp, textured_lightfield, write_white_folder
+
+    views = textured_lightfield(9, 48, 52, disparity=0.2, seed=1)
+    picture = synthesise_raw(views, SynthCamera(height=360, width=400, noise=0.001, seed=2))
+    (tmp_path / "IMG_0001.lfp").write_bytes(synthetic_lfp(picture))
+    write_white_folder(tmp_path / "cal", [(picture.white, "SYN0000001", 1040, 480)])
+    out = tmp_path / "hf.npz"
+    assert main(["depth", str(tmp_path / "IMG_0001.lfp"), "--white-images", str(tmp_path / "cal"),
+                 "-o", str(out), "--disparity-range", "-0.6", "0.6", "--no-preview", "--quiet",
+                 "--diagnostics", str(tmp_path / "d.json")]) == 0
+    _, extra = load_heightfield_arrays(out)
+    disparity = extra["disparity"]
+    assert abs(float(np.median(disparity[6:-6, 6:-6])) - 0.2) < 0.01  # decoded, then matched
+    assert json.loads((tmp_path / "d.json").read_text())["validity_weighted"] is True

@@ -12,6 +12,7 @@ graph_cut      α-expansion on Eq. 12
 wmf            weighted median filter (only the Jeon-style baseline)
 subpixel       parabola fit around each label
 hole_fill      guided enhancement + Bradley threshold -> texture mask, hole filling (Sec. 3.4.2)
+curvature      optional field-curvature correction (Eq. 4, ``depth.calibrate``)
 heightfield    disparity (px) -> height (m)
 =============  ===============================================================================
 
@@ -53,7 +54,7 @@ DEFAULT_N_LABELS = 25
 DEFAULT_DEPTH_PER_DISPARITY_M = 250e-6
 
 STAGES = ("normalise", "value", "cost", "filter", "confidence", "graph_cut", "wmf", "subpixel",
-          "hole_fill", "heightfield")
+          "hole_fill", "curvature", "heightfield")
 
 
 class DepthError(ValueError):
@@ -315,10 +316,10 @@ def estimate(lightfield: LightField, config: DepthConfig | None = None,
     """Disparity (H, W) float32 px of the centre view, its :class:`Heightfield`, and diagnostics.
 
     ``progress(stage, fraction)`` is called as stages start (0.0), advance and end (1.0).
-    ``diagnostics`` holds per-stage ``time_s`` and ``peak_mib`` (tracemalloc: the NumPy / OpenCV
-    / scipy.fft arrays a stage allocates beyond what it started with; PyMaxflow's C++ graph is
-    not traced), the process's peak RSS, the label grid, the inlier share, Eq. 12 energies before and after the cut, the
-    texture share, and the configuration.
+    ``diagnostics`` holds per-stage ``time_s``, ``cpu_s`` and ``peak_mib`` (tracemalloc: the
+    NumPy / OpenCV / scipy.fft arrays a stage allocates beyond what it started with; PyMaxflow's
+    C++ graph is not traced), the process's peak RSS, the label grid, the inlier share, Eq. 12's
+    energies before and after the cut, the texture share, and the configuration.
     """
     config = config or DepthConfig()
     lf = lightfield
@@ -414,7 +415,7 @@ def _run(lf, config, n_labels, disp_lo, disp_hi, timer, diagnostics, progress):
 
         disparity = timer.run("hole_fill", refine)
     if config.curvature_calibration:
-        disparity = _apply_curvature(disparity, config.curvature_calibration)
+        disparity = timer.run("curvature", lambda: _apply_curvature(disparity, config.curvature_calibration))
 
     def heightfield():
         dpd = config.depth_per_disparity_m or float(lf.metadata.get("depth_per_disparity_m",

@@ -22,6 +22,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "normalise": ("normalise", "illumination-normalise one image (8/16-bit PNG/TIFF; default: CGAN + reflectance fusion)"),
     "train-cgan": ("train_cgan", "train the pix2pix illumination generator (synthetic or real pairs)"),
     "eval-illumination": ("eval_illumination", "the paper's Table 1: SSIM/PSNR/MSE of every illumination method"),
+    "depth": ("depth", "light field -> disparity -> skin heightfield .npz (+ PNG preview, mesh)"),
+    "bench-depth": ("bench_depth", "benchmark the depth pipeline on generated skin light fields"),
+    "bench-servo": ("bench_servo", "benchmark the servo tick (compute time) and real-time pacing"),
+    "calibrate": ("calibrate", "field-curvature calibration (Eq. 4) from a checkerboard light field"),
 }
 
 RUN_MODULE = "run"

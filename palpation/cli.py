@@ -15,17 +15,15 @@ from typing import Sequence
 
 #: command name -> (module under palpation.commands, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "bench-servo": ("bench_servo", "benchmark the servo tick (compute time) and real-time pacing"),
-    "devices": ("devices", "list connected haptic devices (serial ports, HID) and how to open them"),
-    "view": ("view", "the skin in 3D with stylus, proxy and force: live (device or mouse stylus) or a replayed trace"),
-    "calibrate": ("calibrate", "field-curvature calibration (Eq. 4) from a checkerboard light field"),
+    "depth": ("depth", "light field -> disparity -> skin heightfield .npz (+ PNG preview, mesh)"),
     "normalise": ("normalise", "illumination-normalise one image (8/16-bit PNG/TIFF; default: CGAN + reflectance fusion)"),
+    "calibrate": ("calibrate", "field-curvature calibration (Eq. 4) from a checkerboard light field"),
+    "view": ("view", "the skin in 3D with stylus, proxy and force: live (device or mouse stylus) or a replayed trace"),
+    "devices": ("devices", "list connected haptic devices (serial ports, HID) and how to open them"),
     "train-cgan": ("train_cgan", "train the pix2pix illumination generator (synthetic or real pairs)"),
     "eval-illumination": ("eval_illumination", "the paper's Table 1: SSIM/PSNR/MSE of every illumination method"),
-    "depth": ("depth", "light field -> disparity -> skin heightfield .npz (+ PNG preview, mesh)"),
     "bench-depth": ("bench_depth", "benchmark the depth pipeline on generated skin light fields"),
     "bench-servo": ("bench_servo", "benchmark the servo tick (compute time) and real-time pacing"),
-    "calibrate": ("calibrate", "field-curvature calibration (Eq. 4) from a checkerboard light field"),
 }
 
 RUN_MODULE = "run"

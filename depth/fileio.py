@@ -41,3 +41,19 @@ def atomic_save_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically."""
     with atomic_write(path, "wb") as fh:
         fh.write(data)
+
+
+def save_figure_png(fig, path: str | os.PathLike, dpi: int = 100) -> Path:
+    """Render a matplotlib figure to PNG, write it atomically, close the figure; return the path."""
+    import io
+
+    import matplotlib.pyplot as plt
+
+    buffer = io.BytesIO()
+    try:
+        fig.savefig(buffer, format="png", dpi=dpi)
+    finally:
+        plt.close(fig)
+    path = Path(path)
+    atomic_save_bytes(path, buffer.getvalue())
+    return path

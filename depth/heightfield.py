@@ -24,7 +24,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from depth.fileio import atomic_save_bytes
+from depth.fileio import atomic_save_bytes, save_figure_png
 
 __all__ = [
     "Heightfield",
@@ -267,9 +267,4 @@ def save_preview_png(hf: Heightfield, path: str | Path, title: str | None = None
         ax.set_ylabel("y (mm)")
     if title:
         fig.suptitle(title)
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=110)
-    plt.close(fig)
-    path = Path(path)
-    atomic_save_bytes(path, buffer.getvalue())
-    return path
+    return save_figure_png(fig, path, dpi=110)

@@ -202,14 +202,9 @@ def _figure(result: dict[str, Any], path: Path, per_condition: int = 2, dpi: int
                 b, e = CONDITIONS[ex["conditions"][i]]
                 ax.set_ylabel(f"{b}, {e}", fontsize=7)
     fig.tight_layout()
-    import io
+    from depth.fileio import save_figure_png
 
-    from depth.fileio import atomic_save_bytes
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
-    plt.close(fig)
-    atomic_save_bytes(path, buf.getvalue())
+    save_figure_png(fig, path, dpi=dpi)
 
 
 def write_report(result: dict[str, Any], out_dir: str | os.PathLike) -> dict[str, Path]:

@@ -32,7 +32,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from depth.fileio import atomic_save_bytes, atomic_write
+from depth.fileio import atomic_save_bytes, atomic_write, save_figure_png
 
 __all__ = ["COLUMNS", "INT_COLUMNS", "TraceRecorder", "Trace", "save_trace", "load_trace", "plot_trace"]
 
@@ -208,9 +208,4 @@ def plot_trace(trace: Trace, path: str | Path, heightfield_z: np.ndarray | None 
     ax_p.legend(loc="upper right", fontsize=8)
     if title:
         fig.suptitle(title)
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=100)
-    plt.close(fig)
-    path = Path(path)
-    atomic_save_bytes(path, buffer.getvalue())
-    return path
+    return save_figure_png(fig, path, dpi=100)

@@ -126,7 +126,7 @@ class _GpuMesh:
         self._buffers = []
         for name, arr in (("a_position", mesh.positions), ("a_normal", mesh.normals), ("a_uv", mesh.uv)):
             loc = gl.glGetAttribLocation(program_id, name.encode())
-            buf = self._buffer(gl.GL_ARRAY_BUFFER, np.ascontiguousarray(arr, dtype=np.float32))
+            self._buffer(gl.GL_ARRAY_BUFFER, np.ascontiguousarray(arr, dtype=np.float32))
             if loc >= 0:
                 gl.glEnableVertexAttribArray(loc)
                 gl.glVertexAttribPointer(loc, arr.shape[1], gl.GL_FLOAT, gl.GL_FALSE, 0, None)

@@ -38,11 +38,13 @@ METHODS: dict[str, str] = {
 #: The method used when none is named: the paper's CGAN + reflectance fusion.
 DEFAULT_METHOD = "fusion"
 
-#: Options :func:`normalise_lightfield` adds (the caller's win): the views of one light field
-#: share their illumination, so the decomposition runs once, on the centre view.
+#: Options :func:`normalise_lightfield` adds (the caller's win).  CIDRE estimates one smooth
+#: illumination surface from all views of a light field.  The intrinsic decomposition (Eq. 3)
+#: runs on every view: sharing the centre view's illumination (``shared_illumination=True``,
+#: 80x faster) imprints the centre view's texture, which the constraint l >= s lets into l,
+#: on all views and pulls the disparity towards 0 (measured on generated skin, 128 px, seed 11,
+#: diffuse light: BadPix(0.07) 0.215 shared against 0.062 per view, 0.055 without normalisation).
 LIGHTFIELD_OPTIONS: dict[str, dict[str, Any]] = {
-    "reflectance": {"shared_illumination": True},
-    "fusion": {"decomposition": {"shared_illumination": True}},
     "cidre": {"shared": True},
 }
 

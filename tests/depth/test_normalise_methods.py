@@ -69,7 +69,7 @@ def test_view_consistency_flags_invented_texture_and_passes_the_cgan():
     assert bad["relative"] > cgan["relative"]
 
 
-def test_light_fields_share_one_decomposition_of_the_centre_view():
+def test_light_fields_decompose_every_view_by_default_and_can_share_the_centre_one():
     from depth.illumination import reflectance_views
 
     views, _ = synthetic_view_row(2_099_001, n_views=3, shape=(48, 48))
@@ -79,4 +79,6 @@ def test_light_fields_share_one_decomposition_of_the_centre_view():
     assert np.abs(shared - separate).mean() * 255 < 10  # its illumination serves the others
     lf = LightField(views=views.reshape(1, 3, 48, 48, 3))
     out = normalise_lightfield(lf, "reflectance")
-    assert np.array_equal(out.views.reshape(shared.shape), shared)
+    assert np.array_equal(out.views.reshape(separate.shape), separate)
+    fast = normalise_lightfield(lf, "reflectance", shared_illumination=True)
+    assert np.array_equal(fast.views.reshape(shared.shape), shared)

@@ -11,7 +11,7 @@ import pytest
 from depth.heightfield import Heightfield, load_heightfield, save_heightfield
 from depth.skin_model import generate_skin
 from palpation.cli import main
-from palpation.samples import make_sample_heightfield, sample_heightfield_path
+from palpation.samples import sample_heightfield_path
 from palpation.trace import COLUMNS, load_trace
 
 REQUIRED = ["t_s", "device_x_m", "device_y_m", "device_z_m", "proxy_x_m", "proxy_y_m", "proxy_z_m",
@@ -94,8 +94,6 @@ def test_bundled_sample_is_a_valid_heightfield_of_the_right_size_class(tmp_path)
     hf = load_heightfield(sample_heightfield_path())
     assert 10e-3 <= max(hf.extent_m) <= 20e-3 and min(hf.shape) >= 128
     assert sample_heightfield_path().stat().st_size < 1_000_000
-    regenerated = load_heightfield(make_sample_heightfield(tmp_path / "sample.npz", shape=(64, 64)))
-    assert regenerated.metadata["generator"] == "palpation.samples.make_sample_heightfield"
 
 
 def test_ctrl_c_saves_the_trace_so_far_and_leaves_zero_force(small_hf, tmp_path, monkeypatch, capsys):

@@ -21,7 +21,6 @@ Every parameter is a field of :class:`DepthConfig` with its default and where it
 
 from __future__ import annotations
 
-import importlib
 import math
 import time
 import tracemalloc
@@ -299,14 +298,8 @@ def _view_offsets(lf: LightField, radius: int | None) -> list[tuple[int, int]]:
 
 def _apply_curvature(disparity: np.ndarray, path: str) -> np.ndarray:
     """Correct field curvature (Eq. 4) with a ``depth.calibrate`` result stored at ``path``."""
-    try:
-        calibrate = importlib.import_module("depth.calibrate")  # the calibration issue's module
-    except ImportError as exc:
-        raise DepthError(f"curvature_calibration={path!r} needs depth.calibrate, which this "
-                         f"installation lacks") from exc
-    if not (hasattr(calibrate, "load_calibration") and hasattr(calibrate, "correct_disparity")):
-        raise DepthError("depth.calibrate has no load_calibration()/correct_disparity(); "
-                         "cannot apply curvature_calibration")
+    from depth import calibrate
+
     return np.asarray(calibrate.correct_disparity(disparity, calibrate.load_calibration(path)), np.float32)
 
 

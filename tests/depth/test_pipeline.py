@@ -128,13 +128,10 @@ def test_config_documents_every_parameter():
     assert DepthConfig().normalise == "identity" and DepthConfig().hole_window == 2
 
 
-def test_curvature_calibration_without_the_module_is_a_clear_error(rng, monkeypatch):
-    import sys
-
-    monkeypatch.setitem(sys.modules, "depth.calibrate", None)  # import fails
+def test_missing_curvature_calibration_file_is_a_clear_error(rng, tmp_path):
     lf = LightField(_plane(rng, 0.1, n=3, size=16))
-    with pytest.raises(DepthError, match="depth.calibrate"):
-        estimate(lf, DepthConfig(curvature_calibration="cal.json", graph_cut=False))
+    with pytest.raises(ValueError, match="cal.npz: no such calibration file"):
+        estimate(lf, DepthConfig(curvature_calibration=str(tmp_path / "cal.npz"), graph_cut=False))
 
 
 def test_estimate_is_reachable_as_depth_estimate():

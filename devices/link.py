@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from devices.base import (DeviceDisconnected, DeviceError, DeviceInfo, DeviceState, DeviceTimeout,
-                          HapticDevice)
+                          HapticDevice, ProtocolError)
 from devices.guard import EncoderGlitch, PositionGuard
 
 __all__ = ["LinkDevice", "option_float"]
@@ -123,7 +123,7 @@ class LinkDevice(HapticDevice):
             return
         try:
             info = self._connect()
-        except DeviceError:
+        except BaseException:  # any failure (a bad profile, an OS error) closes the port
             self._disconnect()
             raise
         self._info = info
@@ -155,9 +155,10 @@ class LinkDevice(HapticDevice):
                 self._receive_state(time.monotonic() + self.timeout_s)
         except DeviceError:
             pass
-        self._is_open = False
-        self._pending = False
-        self._disconnect()
+        finally:
+            self._is_open = False
+            self._pending = False
+            self._disconnect()
 
     def read(self) -> DeviceState:
         self._require_open()
@@ -179,7 +180,10 @@ class LinkDevice(HapticDevice):
     def write_force(self, force_n: np.ndarray) -> None:
         force = np.asarray(force_n, dtype=np.float64).reshape(-1)
         if force.shape != (3,) or not np.all(np.isfinite(force)):
-            raise ValueError(f"{self.label}: force must be 3 finite newtons, got {force_n!r}")
+            message = f"{self.label}: force must be 3 finite newtons, got {force_n!r}"
+            if self._is_open:  # no old force may stay on because the new one was unusable
+                self._fail(ProtocolError(message))
+            raise ValueError(message)
         self._require_open()
         limit = self.info.max_force_n
         norm = float(np.linalg.norm(force))
@@ -238,11 +242,14 @@ class LinkDevice(HapticDevice):
         self._pending = self.answers_force
 
     def _resync_if_needed(self) -> None:
-        """After an error, drop what is buffered: no stale answer is taken for a new one."""
+        """After an error, drop what is buffered (no stale answer is taken for a new one) and
+        send the zero force again: the zero of the failure may itself have been lost, and a
+        mere poll would keep the firmware's keep-alive from dropping the old force."""
         if self._resync:
             self._flush()
             self._resync = False
-            self._pending = False
+            self._send_force(self._force)  # zero since the failure
+            self._pending = self.answers_force
 
     def _drop_link(self) -> None:
         """The device is gone: nothing more goes out through this link until reconnect()."""

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from devices.base import DeviceInfo, DeviceState, DeviceTimeout, ProtocolError
+from devices.base import DeviceError, DeviceInfo, DeviceState, DeviceTimeout, ProtocolError
 from devices.description import Description, build_description
 from devices.framing import (FrameSplitter, append_crc16, cobs_decode, cobs_encode, cobs_max_encoded,
                              pack_f32, strip_crc16, unpack_f32)
@@ -252,7 +252,11 @@ class DiySerialDevice(LinkDevice):
     def keepalive(self) -> None:
         """Keep the firmware's watchdog from dropping the force while the host is idle."""
         self._require_open()
-        self._link.write(encode_frame(MSG["KEEPALIVE"], self._seq))
+        try:
+            self._link.write(encode_frame(MSG["KEEPALIVE"], self._seq))
+        except DeviceError as exc:
+            self._fail(exc)
+            raise
 
     def _flush(self) -> None:
         if self._link.is_open:

@@ -51,6 +51,17 @@ def test_bad_force_is_refused_with_value_error(rig):
             dev.write_force([1.0, 2.0])
 
 
+def test_bad_force_after_a_good_one_leaves_zero_force_applied(rig):
+    with rig.make() as dev:
+        _exchanges(dev, 3)
+        np.testing.assert_allclose(rig.emu.applied_force, PUSH, atol=1e-6)
+        with pytest.raises(ValueError, match="force"):
+            dev.write_force([0.0, float("nan"), 0.0])
+        np.testing.assert_array_equal(dev.force_n, np.zeros(3))
+        dev.read()  # one more exchange: the device has applied what the host sent
+        np.testing.assert_array_equal(rig.emu.applied_force, np.zeros(3))
+
+
 def test_firmware_keepalive_drops_force_when_host_goes_silent(make_rig, rig):
     quick = make_rig(rig.kind, keepalive_ms=150)
     with quick.make() as dev:

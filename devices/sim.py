@@ -303,6 +303,12 @@ class SimulatedStylus(HapticDevice):
         self._check_open()
         return DeviceState(self.t_s, np.array(self._qx), np.array(self._vel_est), 0)
 
+    def zero(self) -> None:
+        """Command zero force without advancing the simulation (an extra zero on exit or after
+        a fault is not a tick of the stroke)."""
+        self._f = (0.0, 0.0, 0.0)
+        self.last_force_n = np.zeros(3)
+
     def write_force(self, force_n: np.ndarray) -> None:
         """Hold ``force_n`` (3,) for one period and advance the simulation by it.
 
@@ -372,14 +378,17 @@ class SimulatedStylus(HapticDevice):
         self._qx = q
 
 
-def _parse_query(rest: str) -> tuple[str, dict[str, float | int]]:
+def _parse_query(rest: str) -> tuple[str, dict[str, float | int | str]]:
     kind, _, query = rest.partition("?")
-    options: dict[str, float | int] = {}
+    options: dict[str, float | int | str] = {}
     if query:
         for item in query.split("&"):
             key, sep, value = item.partition("=")
             if not sep or not key:
                 raise ValueError(f"sim URI parameter {item!r} must look like key=value")
+            if key == "profile":  # a device-profile name, the one text option
+                options[key] = value
+                continue
             try:
                 options[key] = int(value) if key in ("lines", "seed") else float(value)
             except ValueError:

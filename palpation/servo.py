@@ -291,6 +291,14 @@ class ServoLoop:
         ``t_s`` is the tick's nominal time, ``lateness_s`` how late it runs; a tick later than
         the watchdog bound writes zero and disengages the safety envelope.
         """
+        try:
+            return self._step(t_s, lateness_s)
+        except BaseException:  # a bug, a bad DeviceState, Ctrl-C: no force stays on the device
+            with contextlib.suppress(Exception):
+                self.device.zero()
+            raise
+
+    def _step(self, t_s: float, lateness_s: float) -> bool:
         t_start = time.perf_counter()
         if self._pending is not None:
             self.render_params, self._pending = self._pending, None
@@ -320,19 +328,22 @@ class ServoLoop:
         else:
             render_force, self.proxy = render_contact(self.surface, (px, py, pz), (vx, vy, vz),
                                                       self.proxy, self.render_params)
+            pc = self.passivity
+            if pc is not None:  # book every interval, stalled ones above all (their held force did work)
+                pc.observe(px, py, pz, safety.output, self.proxy.contact, self.proxy.stored_j)
             if not (math.isfinite(render_force[0]) and math.isfinite(render_force[1])
                     and math.isfinite(render_force[2])):
                 self.nan_trips += 1
                 self.proxy = FREE
                 out = safety.trip("non-finite force rendered")
+                if pc is not None:
+                    pc.reset()
             elif lateness_s > self.safety_params.watchdog_s:
                 self.watchdog_trips += 1
                 out = safety.trip(f"watchdog: tick {lateness_s * 1e3:.2f} ms late", ramp_back=True)
             else:
                 fx, fy, fz = render_force
-                pc = self.passivity
                 if pc is not None:
-                    pc.observe(px, py, pz, safety.output, self.proxy.contact, self.proxy.stored_j)
                     dx, dy, dz = pc.force(vx, vy, vz)
                     fx, fy, fz = fx + dx, fy + dy, fz + dz
                 out = safety.filter(fx, fy, fz)

@@ -104,23 +104,28 @@ def build_session(args: argparse.Namespace) -> dict:
         device = open_device(uri)
         device.open()  # real devices describe themselves in their handshake (DIY hello, HID description)
         info = device.info
-    scene = place_heightfield(hf, info, scale=args.scale or DEFAULT_SCALE,
-                              height_gain=args.height_gain or DEFAULT_HEIGHT_GAIN)
-    surface = build_surface(hf, scene, SurfaceParams(bandlimit_m=args.bandlimit_um * 1e-6, denoise=args.denoise))
-    params = RenderParams(stiffness_n_per_m=args.stiffness_n_per_mm * 1e3, damping_n_s_per_m=args.damping_n_s_per_m,
-                          mu_static=mu_s, mu_kinetic=mu_k)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        messages = check_params(params, info)
-    duration = args.duration_s
-    if is_sim:
-        # URI parameters win over the options (force_n, lines, seed; others pass through).
-        force_n = float(query.pop("force_n", args.force_n))
-        lines = int(query.pop("lines", args.lines))
-        seed = int(query.pop("seed", args.seed))
-        device = stroke_device(surface, scene, hf, kind, args.speed_mm_s, force_n, lines, seed, duration, **query)
-    elif duration is None:
-        duration = 10.0
+    try:
+        scene = place_heightfield(hf, info, scale=args.scale or DEFAULT_SCALE,
+                                  height_gain=args.height_gain or DEFAULT_HEIGHT_GAIN)
+        surface = build_surface(hf, scene, SurfaceParams(bandlimit_m=args.bandlimit_um * 1e-6, denoise=args.denoise))
+        params = RenderParams(stiffness_n_per_m=args.stiffness_n_per_mm * 1e3, damping_n_s_per_m=args.damping_n_s_per_m,
+                              mu_static=mu_s, mu_kinetic=mu_k)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            messages = check_params(params, info)
+        duration = args.duration_s
+        if is_sim:
+            # URI parameters win over the options (force_n, lines, seed; others pass through).
+            force_n = float(query.pop("force_n", args.force_n))
+            lines = int(query.pop("lines", args.lines))
+            seed = int(query.pop("seed", args.seed))
+            device = stroke_device(surface, scene, hf, kind, args.speed_mm_s, force_n, lines, seed, duration, **query)
+        elif duration is None:
+            duration = 10.0
+    except BaseException:
+        if not is_sim and device is not None:  # a refused setting must not leave the port open
+            device.close()
+        raise
     return {
         "heightfield": hf, "heightfield_path": hf_path, "scene": scene, "surface": surface, "device": device,
         "render_params": params, "duration_s": duration if not is_sim else None, "warnings": messages,

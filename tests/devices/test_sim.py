@@ -113,3 +113,21 @@ def test_bad_stroke_and_hand_parameters_are_refused():
         Stroke(contact_z_m=0.0, press_z_m=0.001)
     with pytest.raises(ValueError, match="mass_kg"):
         HandParams(mass_kg=-1.0)
+
+
+def test_zero_does_not_advance_the_simulation():
+    from devices.sim import open_sim
+
+    with open_sim("press") as dev:
+        dev.read()
+        dev.write_force([0.0, 0.0, 0.5])
+        t = dev.t_s
+        dev.zero()
+        assert dev.t_s == t and not dev.last_force_n.any()
+
+
+def test_sim_uri_takes_a_profile_name():
+    from devices.registry import open_device
+
+    with open_device("sim:raster?profile=touch") as dev:
+        assert dev.info.max_stiffness_n_per_m == 400.0  # the Touch's, not the sim profile's 2000

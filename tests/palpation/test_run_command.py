@@ -113,7 +113,9 @@ def test_ctrl_c_saves_the_trace_so_far_and_leaves_zero_force(small_hf, tmp_path,
     from devices import sim
 
     real_write = sim.SimulatedStylus.write_force
+    real_zero = sim.SimulatedStylus.zero
     monkeypatch.setattr(sim.SimulatedStylus, "write_force", lambda self, f: (written.append(np.array(f)), real_write(self, f)))
+    monkeypatch.setattr(sim.SimulatedStylus, "zero", lambda self: (written.append(np.zeros(3)), real_zero(self)))
     assert main(["--sim", "--heightfield", str(small_hf), "--out", str(tmp_path), "--no-plot"]) == 130
     assert "interrupted" in capsys.readouterr().err
     assert len(load_trace(tmp_path / "trace.npz")) == 1199

@@ -169,8 +169,10 @@ def test_zero_on_keyboard_interrupt(scripted, flat_surface):
     loop = make_loop(device, flat_surface)
     with pytest.raises(KeyboardInterrupt):
         loop.run(max_ticks=100)
-    assert device.written[-2][2] == pytest.approx(1.0)
-    assert np.all(device.written[-1] == 0.0)
+    # the tick that was interrupted zeroes, and run() zeroes again on its way out
+    last_push = max(k for k, f in enumerate(device.written) if f.any())
+    assert device.written[last_push][2] == pytest.approx(1.0)
+    assert len(device.written) > last_push + 1 and not np.any(device.written[last_push + 1:])
 
 
 def test_zero_on_an_unexpected_exception(scripted, flat_surface, monkeypatch):
@@ -202,3 +204,31 @@ def test_safety_params_are_validated():
         SafetyParams(max_rate_n_per_s=0.0)
     with pytest.raises(ValueError, match="engage_ticks"):
         SafetyParams(engage_ticks=0)
+
+
+def test_step_alone_zeroes_on_an_unexpected_exception(scripted, flat_surface, monkeypatch):
+    """An outer loop that calls step() itself (the servo process) gets the same guarantee as run()."""
+    device = scripted(hover_then(0.00125))
+    loop = make_loop(device, flat_surface)
+    for k in range(40):
+        loop.step(k * 1e-3)
+    assert device.written[-1][2] == pytest.approx(1.0)
+
+    def broken(*args):
+        raise RuntimeError("bug in the contact model")
+
+    monkeypatch.setattr(servo_module, "render_contact", broken)
+    with pytest.raises(RuntimeError):
+        loop.step(0.04)
+    assert np.all(device.written[-1] == 0.0)
+
+
+def test_passivity_observer_books_the_force_held_through_a_stall(scripted, flat_surface):
+    device = scripted(hover_then(0.00125))
+    loop = make_loop(device, flat_surface, passivity=True)
+    for k in range(40):
+        loop.step(k * 1e-3)
+    observed = loop.passivity._last
+    loop.step(0.04, lateness_s=0.02)  # a watchdog-late tick
+    assert loop.watchdog_trips == 1
+    assert loop.passivity._last is not observed  # the late interval was observed, not skipped

@@ -123,6 +123,8 @@ class LightField:
             valid = np.asarray(self.validity, dtype=np.float32)
             if valid.shape != (u, v, h, w):
                 raise LightFieldError(f"validity must have shape {(u, v, h, w)}, got {valid.shape}")
+            if not np.all(np.isfinite(valid)) or valid.min() < 0 or valid.max() > 1:
+                raise LightFieldError("validity weights must be finite and in [0, 1]")
             self.validity = valid
 
     @property

@@ -35,7 +35,10 @@ METHODS: dict[str, str] = {
     "cidre": "depth.illumination:cidre_views",
 }
 
-#: The method used when none is named: the paper's CGAN + reflectance fusion.
+#: The method of :func:`normalise_views` / :func:`normalise_lightfield` (and ``palpate
+#: normalise``) when none is named: the paper's CGAN + reflectance fusion.  The depth pipeline
+#: does not use it by default (``DepthConfig.normalise`` is ``"identity"``): measured, the CGAN
+#: destroys sub-pixel parallax (README, *Does the CGAN help depth?*).
 DEFAULT_METHOD = "fusion"
 
 #: Options :func:`normalise_lightfield` adds (the caller's win).  CIDRE estimates one smooth

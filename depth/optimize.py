@@ -80,9 +80,9 @@ def _pairwise(n_labels: int, lambda2: float, truncation: float | None) -> np.nda
 def _unary(volume: np.ndarray, anchor: np.ndarray, mask: np.ndarray, lambda1: float) -> np.ndarray:
     """(H, W, L) float64: C(l, d) + λ1 |d - d_a(l)| on ζ (the data term and the data fidelity)."""
     n = volume.shape[0]
-    unary = np.moveaxis(volume, 0, -1).astype(np.float64)
+    unary = np.ascontiguousarray(np.moveaxis(volume, 0, -1), dtype=np.float64)  # C order for PyMaxflow
     fidelity = np.abs(np.arange(n)[None, None, :] - anchor[..., None]) * lambda1
-    unary += np.where(mask[..., None], fidelity, 0.0)
+    np.add(unary, fidelity, out=unary, where=mask[..., None])
     return unary
 
 

@@ -69,7 +69,7 @@ class PhaseShifter:
         padded = np.pad(stack, ((0, 0), (top, hp - h - top), (left, wp - w - left)), mode="reflect")
         self._padded_shape = (hp, wp)
         self._workers = workers
-        self._spectrum = scipy.fft.rfft2(padded, workers=workers).astype(np.complex64)
+        self._spectrum = scipy.fft.rfft2(padded.astype(np.float32, copy=False), workers=workers)  # complex64
         self._ky = (2j * np.pi * np.fft.fftfreq(hp)).astype(np.complex64)
         self._kx = (2j * np.pi * np.fft.rfftfreq(wp)).astype(np.complex64)
 

@@ -53,3 +53,13 @@ def test_npz_roundtrip(tmp_path, rng):
     np.savez(tmp_path / "noviews.npz", other=np.zeros(3))
     with pytest.raises(LightFieldError, match="no 'views'"):
         load_lightfield_npz(tmp_path / "noviews.npz")
+
+
+def test_bad_validity_weights_are_refused():
+    views = np.zeros((3, 3, 8, 8, 3), np.float32)
+    bad = np.ones((3, 3, 8, 8), np.float32)
+    bad[0, 0, 0, 0] = np.nan
+    with pytest.raises(LightFieldError, match="validity"):
+        LightField(views, validity=bad)
+    with pytest.raises(LightFieldError, match="validity"):
+        LightField(views, validity=np.full((3, 3, 8, 8), 2.0))

@@ -62,6 +62,8 @@ PARAMETERS = ("stiffness_n_per_m", "friction", "height_gain")
 ON_TIME_BOUND_S = 0.5e-3
 #: How often (ticks) the loop looks for a dead parent and refreshes the HUD statistics.
 PARENT_CHECK_TICKS = 50
+#: Parameter changes from the viewer are looked for every this many ticks (10 ms at 1 kHz).
+PARAMS_CHECK_TICKS = 10
 STATS_TICKS = 100
 
 
@@ -490,7 +492,7 @@ def _run(loop: Any, spec: ServoSpec, live: SeqlockRecord, stop_event: Any, param
             if k % STATS_TICKS == 0:
                 record.update(stats.summary(now))
             live.write(record)
-            if not params.empty():
+            if k % PARAMS_CHECK_TICKS == 0 and not params.empty():  # a pipe poll: not every tick
                 _apply_parameters(loop, params, live, result)
             if loop.finished:
                 result.stop_reason = "stroke finished"

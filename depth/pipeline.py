@@ -152,6 +152,14 @@ class DepthConfig:
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value > 0):
                 raise DepthError(f"DepthConfig.{name} must be a positive length in metres, got {value!r}")
+        for name in ("lambda1", "lambda2"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise DepthError(f"DepthConfig.{name} must be a finite number >= 0, got {getattr(self, name)!r}")
+        for name in ("confidence_quantile", "bradley_t"):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise DepthError(f"DepthConfig.{name} must lie in [0, 1), got {getattr(self, name)!r}")
+        if self.smooth_truncation is not None and not self.smooth_truncation > 0:
+            raise DepthError(f"DepthConfig.smooth_truncation must be > 0 or None, got {self.smooth_truncation!r}")
 
 
 #: Configurations compared by ``depth.bench``: the paper's pipeline, a faster variant of it

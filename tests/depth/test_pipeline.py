@@ -163,3 +163,11 @@ def test_estimate_is_deterministic_and_reports_progress(rng):
     finished = [stage for stage, f in calls if f == 1.0]
     assert finished[:3] == ["normalise", "value", "cost"] and finished[-1] == "heightfield"
     assert any(stage == "cost" and 0 < f < 1 for stage, f in calls)  # per-view progress
+
+
+@pytest.mark.parametrize("field, value", [("lambda1", -1.0), ("lambda2", float("nan")),
+                                          ("confidence_quantile", 1.5), ("bradley_t", -0.1),
+                                          ("smooth_truncation", -2.0)])
+def test_optimiser_and_refinement_settings_are_checked_up_front(field, value):
+    with pytest.raises(DepthError, match=f"DepthConfig.{field}"):
+        DepthConfig(**{field: value})

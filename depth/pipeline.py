@@ -11,6 +11,7 @@ photometric    flat-fielding of every view against the centre (parallax-aware), 
                per-sample weights (saturated, black, specular), bad views left out with a warning
 value          HSV V channel of every view, bilateral-filtered (input of Eq. 9)
 cost           C_μ1 (Eq. 6) and C_μ2 (Eq. 9) with the phase shift of Eq. 5, then C_μ (Eq. 11)
+zncc           a ZNCC term mixed into C_μ (``zncc_weight``; ``depth.estimation.zncc``)
 filter         guided filtering of each cost slice, reference view as guide
 confidence     WTA labels d_a and the inlier set ζ
 graph_cut      α-expansion on Eq. 12
@@ -70,8 +71,8 @@ DEFAULT_N_LABELS = 25
 #: (``spacing / tan(1.4°)`` between neighbouring views, about 1.23 mm).
 DEFAULT_DEPTH_PER_DISPARITY_M = lytro_depth_per_disparity_m()
 
-STAGES = ("normalise", "guide", "coarse", "photometric", "value", "cost", "filter", "confidence", "graph_cut", "wmf",
-          "subpixel", "hole_fill", "curvature", "uncertainty", "heightfield")
+STAGES = ("normalise", "guide", "coarse", "photometric", "value", "cost", "zncc", "filter", "confidence", "graph_cut",
+          "wmf", "subpixel", "hole_fill", "curvature", "uncertainty", "heightfield")
 
 
 class DepthError(ValueError):
@@ -108,6 +109,7 @@ class DepthConfig:
     sweep_min: float = -3.0  # searched by the coarse sweep, px
     sweep_max: float = 3.0
     max_label_step_px: float = 0.12  # ours: more than 25 labels when the range needs them
+    range_min_pad_px: float = 0.16  # ours, measured: a swept range is padded by at least this (px) each side
     # photometric invariance across views (ours, depth.estimation.photometric)
     photometric: str = "poly"  # flat-field mode; "none" = the published costs as they are
     photometric_sigma_px: float = 8.0  # low-pass of the gain fields
@@ -127,6 +129,10 @@ class DepthConfig:
     alpha_mu1: float = 0.5  # paper
     alpha_mu2: float = 0.8  # paper
     alpha_mu: float = 0.5  # ours (the paper gives none)
+    zncc_weight: float = 0.85  # ours, measured: share of a ZNCC term in C_μ (depth.estimation.zncc)
+    zncc_radius: int = 2  # its window half-width (px)
+    zncc_view_step: int = 2  # ours, measured: ZNCC over the views whose offsets are multiples of this (1: all)
+    zncc_min_views: int = 16  # ... unless that leaves fewer views than this: then all of them
     bilateral_diameter: int = 5  # ours
     bilateral_sigma_colour: float = 0.1  # ours
     bilateral_sigma_space: float = 2.0  # ours
@@ -188,12 +194,13 @@ class DepthConfig:
         for name in ("tau1", "tau2", "filter_eps", "enhance_eps", "wmf_eps"):
             if not getattr(self, name) > 0:
                 raise DepthError(f"DepthConfig.{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("alpha_mu1", "alpha_mu2", "alpha_mu"):
+        for name in ("alpha_mu1", "alpha_mu2", "alpha_mu", "zncc_weight"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise DepthError(f"DepthConfig.{name} must lie in [0, 1], got {getattr(self, name)!r}")
         if self.threads is not None and int(self.threads) < 1:
             raise DepthError(f"DepthConfig.threads must be >= 1 or None, got {self.threads!r}")
-        for name in ("filter_radius", "hole_window", "gc_cycles", "enhance_radius", "wmf_radius"):
+        for name in ("filter_radius", "hole_window", "gc_cycles", "enhance_radius", "wmf_radius", "zncc_radius",
+                     "zncc_view_step", "zncc_min_views"):
             if int(getattr(self, name)) < 1:
                 raise DepthError(f"DepthConfig.{name} must be >= 1, got {getattr(self, name)!r}")
         if self.view_radius is not None and self.view_radius < 1:
@@ -226,14 +233,14 @@ class DepthConfig:
             raise DepthError(f"DepthConfig.hole_fill_mode must be one of {HOLE_FILL_MODES}, got {self.hole_fill_mode!r}")
         if not self.sweep_max > self.sweep_min:
             raise DepthError(f"coarse sweep range [{self.sweep_min}, {self.sweep_max}] is empty")
-        for name in ("max_label_step_px", "tau_noise_factor", "photometric_sigma_px"):
+        for name in ("max_label_step_px", "tau_noise_factor", "photometric_sigma_px", "range_min_pad_px"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise DepthError(f"DepthConfig.{name} must be > 0, got {getattr(self, name)!r}")
 
 
 #: The published costs as they are: Eq. 5's phase shift, no flat-fielding, no sample weights, Jeon et al.'s τ.
 PUBLISHED_COSTS: dict[str, Any] = {"photometric": "none", "sample_weights": False, "tau_from_noise": False,
-                                   "noise_weights": False, "shift_method": "phase"}
+                                   "noise_weights": False, "shift_method": "phase", "zncc_weight": 0.0}
 
 #: Configurations compared by ``depth.bench.accuracy``: the paper's pipeline, a faster variant of it
 #: (the inner 5x5 views), WTA on C_μ1, the Jeon-et-al.-style baseline (the last
@@ -399,7 +406,9 @@ def _cost_stage_bytes(lf: LightField, config: DepthConfig, n_labels: int, device
     # each CPU worker holds its own accumulators; the values (V) of every view (and the sample
     # weights) sit beside the views; C_μ1, C_μ2 and C_μ come back as numpy volumes
     per_view_planes = 1 + int(bool(config.sample_weights))
-    stage = workers * plan.peak_bytes + 3 * 4 * n_labels * h * w + per_view_planes * u * v * h * w * 4
+    zncc_volumes = 2 if config.zncc_weight > 0 else 0  # C_ZNCC and the blend
+    stage = (workers * plan.peak_bytes + (3 + zncc_volumes) * 4 * n_labels * h * w
+             + per_view_planes * u * v * h * w * 4)
     return max(stage, later)
 
 
@@ -502,7 +511,8 @@ def _coarse(lf_n: LightField, config: DepthConfig, offsets: list[tuple[int, int]
             pad = 0.1 * (search[1] - search[0])
             search = (search[0] - pad, search[1] + pad)
         span = search[1] - search[0]
-        coarse = coarse_sweep(views, offsets, search, step_px=min(0.05, span / 40), weights=base_w)
+        coarse = coarse_sweep(views, offsets, search, step_px=min(0.05, span / 40), weights=base_w,
+                              min_pad_px=config.range_min_pad_px)
         diagnostics["coarse"] = {"range_px": list(coarse.range_px), "spread_px": list(coarse.spread_px),
                                  "confident_share": coarse.confident_share, "searched_px": list(search)}
     return base_w, coarse, given
@@ -633,9 +643,36 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
         return out
 
     volume = timer.run("cost", cost)
+    if config.zncc_weight > 0:
+        zncc_views = [(du, dv) for du, dv in offsets if du % config.zncc_view_step == 0
+                      and dv % config.zncc_view_step == 0]
+        if len(zncc_views) < config.zncc_min_views:  # a 5x5 light field, the `fast` preset: all views
+            zncc_views = offsets
+        diagnostics["n_views_zncc"] = len(zncc_views)
+        zncc_weights = None
+        if validity is not None:  # a view's mean validity (a lenslet camera's corner views: a few %)
+            uc_n, vc_n = lf_n.centre_index
+            zncc_weights = {(du, dv): float(np.mean(validity[uc_n + du, vc_n + dv])) for du, dv in zncc_views}
+
+        def zncc():
+            from depth.estimation.zncc import blend_zncc, zncc_cost_volume
+
+            c_zncc = zncc_cost_volume(views, disparities, zncc_views, config.zncc_radius, sigma,
+                                      "cubic" if shift_method == "cubic" else "phase", zncc_weights)
+            return blend_zncc(volume, c_zncc, config.zncc_weight)
+
+        evidence_volume = volume if config.uncertainty else None  # z_std_m's evidence: the paper's C_μ
+        volume = timer.run("zncc", zncc)
+    else:
+        evidence_volume = None
     if config.cost_filter:
-        volume = timer.run("filter", lambda: filter_cost_volume(volume, ref, config.filter_radius,
-                                                                config.filter_eps))
+        def filtered():
+            out = filter_cost_volume(volume, ref, config.filter_radius, config.filter_eps)
+            ev = (None if evidence_volume is None
+                  else filter_cost_volume(evidence_volume, ref, config.filter_radius, config.filter_eps))
+            return out, ev
+
+        volume, evidence_volume = timer.run("filter", filtered)
     anchor, inliers, confidence = timer.run("confidence",
                                             lambda: confident_labels(volume, config.confidence_quantile))
     diagnostics["inlier_share"] = float(inliers.mean())
@@ -661,8 +698,12 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
     if config.uncertainty:
         from depth.estimation.uncertainty import cost_evidence
 
-        evidence = cost_evidence(volume, labels, confidence, split, kappa, ref, sigma, offsets)
-    del volume
+        if evidence_volume is None:
+            evidence = cost_evidence(volume, labels, confidence, split, kappa, ref, sigma, offsets)
+        else:  # the calibrated evidence is C_μ's curve and peak ratio at the chosen label (measured)
+            evidence = cost_evidence(evidence_volume, labels, confident_labels(evidence_volume, 0.5)[2], split,
+                                     kappa, ref, sigma, offsets)
+    del volume, evidence_volume
     if config.hole_filling:
         def refine():
             mask = texture_mask(ref, config.enhance_radius, config.enhance_eps, config.enhance_boost,

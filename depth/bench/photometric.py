@@ -12,7 +12,8 @@
    truth), ``--lytro``: today's map (the configuration of main before issue 10: Eq. 5 phase shift,
    no flat-fielding, τ = 0.5, the raising hole fill, range -1...2.5 px over 36 labels, as in the
    README) against the same configuration with the parallax-aware flat-field, and against the
-   new default (with the same range, and with the range of the coarse sweep).  Agreement:
+   default of issue 10's first round (no ZNCC term) and the new default (with the same range, and
+   with the range of the coarse sweep).  Agreement:
    Spearman rank correlation, median and 95th percentile of the absolute difference (px).
    The published learning-based estimate that issue 10 compares with is not in
    ``../shared/data``, so agreement with it cannot be re-measured here.
@@ -39,9 +40,11 @@ __all__ = ["alternatives", "lytro_check", "TODAY", "main"]
 CASES = ("equal", "gain", "vignetted", "devignetted")
 #: The paper preset of main before issue 10, in this code's terms.
 TODAY = {"photometric": "none", "shift_method": "phase", "tau_from_noise": False, "sample_weights": False,
-         "noise_weights": False,
+         "noise_weights": False, "zncc_weight": 0.0, "range_min_pad_px": 0.08,
          "hole_fill_mode": "raise", "exclude_bad_views": False}
 LYTRO_RANGE = {"disp_min": -1.0, "disp_max": 2.5, "n_labels": 36}
+#: The default of issue 10's first round (no ZNCC term), in this code's terms.
+ROUND1 = {"zncc_weight": 0.0, "range_min_pad_px": 0.08}
 
 
 def alternatives(size: int = 96, quiet: bool = False) -> list[dict[str, Any]]:
@@ -82,6 +85,7 @@ def lytro_check(path: Path, reference: Path | None = None) -> dict[str, Any]:
     lf = read_lightfield(path)
     runs = {"today": {**TODAY, **LYTRO_RANGE},
             "today + flat-field (poly)": {**TODAY, **LYTRO_RANGE, "photometric": "poly"},
+            "round-1 default, swept range": dict(ROUND1),
             "new default, same range": dict(LYTRO_RANGE),
             "new default, swept range": {}}
     maps, info = {}, {}
@@ -94,7 +98,9 @@ def lytro_check(path: Path, reference: Path | None = None) -> dict[str, Any]:
                       "excluded_views": diag.get("excluded_views", {}), "warnings": [str(w.message) for w in caught],
                       "photometric": diag.get("photometric")}
     out: dict[str, Any] = {"runs": info, "agreement_with_today": {k: _agreement(maps["today"], m)
-                                                                  for k, m in maps.items() if k != "today"}}
+                                                                  for k, m in maps.items() if k != "today"},
+                           "new_vs_round1": _agreement(maps["round-1 default, swept range"],
+                                                       maps["new default, swept range"])}
     if reference is not None:  # the map main's own code wrote, to show that "today" is today's
         _, extra = load_heightfield_arrays(reference)
         out["today_vs_main_output"] = _agreement(extra["disparity"], maps["today"])
@@ -128,6 +134,11 @@ def _markdown(result: dict[str, Any]) -> str:
         lines.append(markdown_table(["configuration", "Spearman ρ", "median |Δd| (px)", "95th pct |Δd| (px)",
                                      "bit-identical", "time (s)", "range (labels)"], table, 4))
         lines.append(f"Today's map here: {lytro['runs']['today']['time_s']:.1f} s.")
+        if "new_vs_round1" in lytro:
+            a = lytro["new_vs_round1"]
+            lines.append(f"New default against the round-1 default (both with the swept range): Spearman "
+                         f"{a['spearman']:.4f}, median |Δd| {a['median_abs_diff_px']:.4f} px, 95th percentile "
+                         f"{a['p95_abs_diff_px']:.4f} px.")
         if "today_vs_main_output" in lytro:
             a = lytro["today_vs_main_output"]
             lines.append(f"Today's configuration in this code against the map main's code wrote: "

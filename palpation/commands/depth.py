@@ -41,6 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "default: the matched centre view)")
     parser.add_argument("--photometric", choices=("none", "gain", "lowpass", "lowpass_naive", "poly"), default=None,
                         help="flat-fielding of the views against the centre (default: the method's; paper: poly)")
+    parser.add_argument("--zncc-weight", type=float, default=None,
+                        help="share of the ZNCC term in C_mu, 0..1 (default: the method's; paper 0.85, baselines 0)")
     parser.add_argument("--hole-fill", choices=("raise", "symmetric", "confidence"), default=None,
                         help="hole-filling rule (default symmetric; raise = the paper as read)")
     parser.add_argument("--spacing-um", type=float, default=None, help="object-side pixel size, micrometres")
@@ -72,6 +74,8 @@ def _config(args: argparse.Namespace):
         overrides["guide"] = args.guide
     if args.photometric is not None:
         overrides["photometric"] = args.photometric
+    if args.zncc_weight is not None:
+        overrides["zncc_weight"] = args.zncc_weight
     if args.hole_fill is not None:
         overrides["hole_fill_mode"] = args.hole_fill
     if args.threads is not None:

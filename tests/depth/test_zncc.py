@@ -1,0 +1,81 @@
+"""The ZNCC term (depth.estimation.zncc): invariant to a local gain and offset, minimal at the true shift."""
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from depth.estimation.zncc import blend_zncc, local_zncc, zncc_cost_volume
+from depth.synthetic.lightfield import warp_view
+
+
+def _texture(seed=0, size=48):
+    rng = np.random.default_rng(seed)
+    tex = ndimage.gaussian_filter(rng.random((size, size, 3)), (1.2, 1.2, 0))
+    return ((tex - tex.min()) / np.ptp(tex) * 0.6 + 0.2).astype(np.float32)
+
+
+def test_local_zncc_ignores_a_smooth_gain_and_offset():
+    a = _texture()[..., 0]
+    yy, xx = np.mgrid[0:1:48j, 0:1:48j]
+    gain = (0.5 + 0.4 * xx + 0.2 * yy).astype(np.float32)  # a vignetting-like field
+    z = local_zncc(a, gain * a + 0.05, radius=2)
+    assert np.median(z) > 0.98  # a smooth gain is nearly constant over a 5x5 window
+    other = _texture(seed=1)[..., 0]
+    assert np.median(local_zncc(a, other, radius=2)) < 0.5
+    with pytest.raises(ValueError, match="radius"):
+        local_zncc(a, a, radius=0)
+
+
+def test_zncc_volume_finds_the_disparity_of_gained_views():
+    tex, d, n = _texture(), 0.6, 3
+    disp = np.full(tex.shape[:2], d, np.float32)
+    views = np.stack([np.stack([warp_view(tex, disp, u - 1, v - 1) for v in range(n)]) for u in range(n)])
+    views[0] *= 0.5  # one row of views half as bright: the ZNCC does not see it
+    offsets = [(u - 1, v - 1) for u in range(n) for v in range(n) if (u, v) != (1, 1)]
+    labels = np.linspace(-1.0, 1.0, 21)
+    vol = zncc_cost_volume(views, labels, offsets, radius=2, noise_sigma=0.003)
+    assert vol.shape == (21, 48, 48) and 0.0 <= vol.min() and vol.max() <= 1.0
+    best = labels[np.argmin(vol[:, 8:-8, 8:-8], axis=0)]
+    assert np.mean(np.abs(best - d) < 0.11) > 0.95
+    mixed = blend_zncc(np.full_like(vol, 0.02), vol, 0.5)
+    assert mixed.dtype == np.float32 and np.argmin(mixed[:, 24, 24]) == np.argmin(vol[:, 24, 24])
+    with pytest.raises(ValueError, match="weight"):
+        blend_zncc(vol, vol, 1.5)
+
+
+def test_cubic_shifter_matches_opencvs_bicubic_translation():
+    from depth.estimation.shift import interp_shift
+    from depth.estimation.zncc import CubicShifter
+
+    img = _texture()[..., 1]
+    shifter = CubicShifter(img, 3.0)
+    for dy, dx in ((0.3, -1.7), (-2.25, 0.0), (1.0, 2.5)):
+        ours, ref = shifter.shift(dy, dx), interp_shift(img, dy, dx, "cubic")
+        assert np.abs(ours - ref)[4:-4, 4:-4].max() < 1e-4
+    with pytest.raises(ValueError, match="padding"):
+        shifter.shift(5.0, 0.0)
+
+
+def test_pipeline_zncc_term_makes_unequal_views_match_without_flat_fielding():
+    from depth.lightfield.model import LightField
+    from depth.pipeline import DepthError, estimate, preset
+
+    tex, d, n = _texture(size=64), 0.4, 5
+    disp = np.full(tex.shape[:2], d, np.float32)
+    views = np.stack([np.stack([warp_view(tex, disp, u - 2, v - 2) for v in range(n)]) for u in range(n)])
+    yy, xx = np.mgrid[0:1:64j, 0:1:64j]
+    for u in range(n):  # every view its own smooth gain field, the centre untouched
+        for v in range(n):
+            if (u, v) != (2, 2):
+                views[u, v] *= (0.55 + 0.25 * ((u + v) % 3) / 2 + 0.2 * xx * (v - 2) / 2)[..., None].astype(np.float32)
+    lf = LightField(views=np.clip(views, 0, 1).astype(np.float32), metadata={})
+    common = dict(photometric="none", disp_min=-1.0, disp_max=1.0, n_labels=21, hole_filling=False, uncertainty=False)
+    inner = (slice(12, -12), slice(12, -12))
+    with_zncc, _, diag = estimate(lf, preset("paper", zncc_weight=1.0, **common), track_memory=False)
+    without, _, _ = estimate(lf, preset("paper", zncc_weight=0.0, **common), track_memory=False)
+    err_with = np.sqrt(np.mean((with_zncc - d)[inner] ** 2))
+    err_without = np.sqrt(np.mean((without - d)[inner] ** 2))
+    assert err_with < 0.05 and err_with < 0.5 * err_without
+    assert "zncc" in diag["stages"] and diag["n_views_zncc"] == 24  # a 5x5 light field: every view
+    with pytest.raises(DepthError, match="zncc_weight"):
+        preset("paper", zncc_weight=1.5)

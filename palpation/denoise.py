@@ -23,7 +23,9 @@ the skin's finer texture.  Three estimates of that error drive one Wiener filter
   ``z_std_m``; the filter is evaluated at a ladder of noise levels and each cell takes the
   result interpolated at its own ``z_std_m`` -- a cell that says it is clean (``z_std_m``
   near 0) keeps its height, a cell that says it is uncertain is smoothed as much as its
-  uncertainty warrants.
+  uncertainty warrants.  The claim is first checked against the map's own spectrum
+  (:func:`claim_scale`): it is scaled down to the added noise the spectrum can hold, since
+  the rest of a depth estimate's error is relief it lost, which smoothing cannot restore.
 
 The Wiener gain per spatial frequency is ``S / (S + N)`` with ``N`` the noise power at that
 frequency and ``S = max(P - N_mean, 0)`` the signal power: the 2-D periodogram smoothed over
@@ -42,7 +44,7 @@ import numpy as np
 from scipy import ndimage
 
 __all__ = ["NoiseSpectrum", "estimate_noise_std", "estimate_noise_spectrum", "denoise_wiener",
-           "denoise_with_std", "CORRELATION_GRID_CELLS"]
+           "denoise_with_std", "claim_scale", "CORRELATION_GRID_CELLS"]
 
 #: Correlation lengths (cells, standard deviation of the Gaussian) the spectral fit tries.
 CORRELATION_GRID_CELLS = (0.0, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0, 2.5, 3.0, 4.0)
@@ -212,19 +214,47 @@ def denoise_wiener(z: np.ndarray, noise: NoiseSpectrum | float | None = None) ->
     return spec.filtered(_gain(spec, noise))
 
 
-def denoise_with_std(z: np.ndarray, z_std_m: np.ndarray, correlation_cells: float | None = None) -> np.ndarray:
+def claim_scale(z: np.ndarray, z_std_m: np.ndarray) -> float:
+    """How much of the claimed error a Wiener filter may remove: ``min(1, sigma_fit / rms(z_std_m))``.
+
+    A Wiener filter removes error that is *added* to the skin, independent of it.  A depth
+    estimate's 1σ also counts relief it lost (matching windows and regularisation flatten fine
+    texture: on the bundled sample's camera the estimate keeps 10-30 % of the truth's slopes,
+    ``reports/end_to_end.md``), which is missing signal, not noise on top of it: smoothing
+    cannot bring it back and only removes the texture that is left.  The spectrum of ``z``
+    bounds the added part -- no more noise than :func:`estimate_noise_spectrum` finds can lie
+    in it -- so the claim is scaled down to that where it says more.  1.0 when the claim is
+    zero or the map too small to fit.
+    """
+    std = np.asarray(z_std_m, dtype=np.float64)
+    rms = float(np.sqrt(np.mean(std ** 2))) if std.size else 0.0
+    if not rms > 0 or min(np.shape(z)) < 12:
+        return 1.0
+    return min(1.0, estimate_noise_spectrum(z).std_m / rms)
+
+
+def denoise_with_std(z: np.ndarray, z_std_m: np.ndarray, correlation_cells: float | None = None,
+                     check_claim: bool = True) -> np.ndarray:
     """Locally stationary Wiener filter driven by each cell's 1σ uncertainty ``z_std_m``.
 
     ``correlation_cells``: the error's correlation length; ``None`` fits it to the spectrum
-    with the level fixed at the rms of ``z_std_m``.  The filter is evaluated at the levels
-    ``_LADDER x max(z_std_m)`` and each cell interpolates linearly between the two that
-    bracket its own ``z_std_m``; a cell with ``z_std_m = 0`` keeps its height exactly.
+    with the level fixed at the rms of ``z_std_m``.  ``check_claim``: scale ``z_std_m`` by
+    :func:`claim_scale` first (a claim of more added noise than the spectrum holds is the
+    estimate's lost relief, which smoothing cannot restore); ``False`` takes it as it is.
+    The filter is evaluated at the levels ``_LADDER x max(z_std_m)`` and each cell
+    interpolates linearly between the two that bracket its own ``z_std_m``; a cell with
+    ``z_std_m = 0`` keeps its height exactly.
     """
     z = np.asarray(z, dtype=np.float64)
     std = np.asarray(z_std_m, dtype=np.float64)
     top = float(std.max()) if std.size else 0.0
     if not top > 0 or min(z.shape) < 4:
         return z.copy()
+    if check_claim:
+        scale = claim_scale(z, std)
+        std, top = std * scale, top * scale
+        if not top > 0:
+            return z.copy()
     spec = _Spectrum(z)
     rms = float(np.sqrt(np.mean(std ** 2)))
     corr = _fit(spec, fixed_std=rms).correlation_cells if correlation_cells is None else float(correlation_cells)

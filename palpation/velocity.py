@@ -31,7 +31,7 @@ __all__ = ["KalmanVelocity", "LowpassVelocity", "FoawVelocity", "make_velocity_e
            "DEFAULT_ACCELERATION_M_S2"]
 
 #: Acceleration scale of a hand stroking skin (m/s^2, device frame): the process noise.
-DEFAULT_ACCELERATION_M_S2 = 2.0
+DEFAULT_ACCELERATION_M_S2 = 0.5
 
 
 class LowpassVelocity:

@@ -3,21 +3,36 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
-from depth.synthetic.lightfield import SynthConfig
-from palpation.end_to_end import end_to_end
+import numpy as np
 
-#: 9 views, 80 µm pixels and the generator's old parallax (250 µm per pixel of disparity, 13x what the
-#: honest camera model of issue 10 gives at 80 µm), smaller: the texture study this bound was set on.
-SMALL = SynthConfig(shape=(64, 64), n_views=9, spacing_m=80e-6, depth_per_disparity_m=250e-6, light="diffuse", seed=77)
+from depth.bench.sample_assets import SAMPLE_SYNTH_CONFIG
+from depth.estimation.heightfield import Heightfield, load_heightfield, save_heightfield
+from palpation.end_to_end import compare_runs, prepare_chain
+
+#: The bundled sample's realistic camera (depth.synthetic.camera: 1.4° between views, 80 µm pixels,
+#: 3.27 mm of height per pixel of disparity), smaller.
+SMALL = replace(SAMPLE_SYNTH_CONFIG, shape=(64, 64), seed=77)
+#: Lateral-force correlation bound (measured 0.533 on this case).
+MIN_CORRELATION = 0.45
 
 
 def test_lateral_force_on_the_estimate_follows_that_on_the_truth(tmp_path):
-    result = end_to_end(SMALL, tmp_path, stroke="raster", speed_mm_s=10.0)
-    assert result["lateral_force_correlation"] >= 0.65  # measured 0.741
+    chain = prepare_chain(SMALL, tmp_path)
+    assert chain["estimate_has_z_std_m"]  # the depth pipeline writes z_std_m, the renderer uses it
+    result = compare_runs(chain, tmp_path, "raster", 10.0, blind=False)
+    assert result["lateral_force_correlation"] >= MIN_CORRELATION
     # the run on the estimate names the truth it was scored against
     summary = json.loads((tmp_path / "run-estimate" / "summary.json").read_text())
     assert summary["reference_heightfield"].endswith("truth.npz")
     assert "reference heightfield" in summary["fidelity_reference"]
     truth = json.loads((tmp_path / "run-truth" / "summary.json").read_text())
     assert truth["reference_heightfield"] is None and "itself" in truth["fidelity_reference"]
+    # the bound can fail: the same estimate mirrored (same relief statistics, wrong place) falls below it
+    est = load_heightfield(chain["paths"]["estimate"])
+    mirrored = Heightfield(np.ascontiguousarray(est.z[:, ::-1]), est.spacing_m, est.metadata,
+                           z_std_m=np.ascontiguousarray(est.z_std_m[:, ::-1]))
+    wrong = dict(chain, paths=dict(chain["paths"], estimate=str(save_heightfield(mirrored, tmp_path / "mirrored.npz"))))
+    control = compare_runs(wrong, tmp_path / "control", "raster", 10.0, blind=False)
+    assert control["lateral_force_correlation"] < MIN_CORRELATION

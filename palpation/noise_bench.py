@@ -223,6 +223,56 @@ def _summary_rows(cases: list[dict]) -> list[list]:
             for key, rows in sorted(groups.items())]
 
 
+#: The issue's targets (fidelity at least, buzz at most, mN) per noise kind, at 10 mm/s.
+TARGETS = {"correlated": (0.75, 1.0), "none, says clean": (0.9, None)}
+#: Speed of the target rows, mm/s.
+TARGET_SPEED_MM_S = 10.0
+#: Level of the correlated-error target, µm rms.
+TARGET_LEVEL_UM = 25.0
+
+
+def target_rows(cases: list[dict]) -> list[dict]:
+    """Per grid spacing and noise case of the issue's targets (25 µm correlated error; a clean
+    surface that says it is clean; the clean surface rendered blind, no target), at
+    :data:`TARGET_SPEED_MM_S`: fidelity and buzz on the tuning and the held-out set (means over
+    noise seeds) and whether the target held on each."""
+    out = []
+    spacings = sorted({round(c["spacing_um"], 3) for c in cases})
+    for noise, level in (("correlated", TARGET_LEVEL_UM), ("none, says clean", 0.0), ("none", 0.0)):
+        for sp in spacings:
+            row: dict = {"case": f"{noise} {level:g} µm" if level else noise, "spacing_um": sp}
+            min_fid, max_buzz = TARGETS.get(noise, (None, None))
+            row["target"] = " and ".join(t for t in (f"fidelity >= {min_fid:g}" if min_fid else "",
+                                                     f"buzz <= {max_buzz:g} mN" if max_buzz else "") if t) or "-"
+            found = False
+            for surface_set in ("tuning", "held-out"):
+                sel = [c for c in cases if c["surface"].split(" ")[0] == surface_set and round(c["spacing_um"], 3) == sp
+                       and c["noise"] == noise and c["level_um"] == level and c["speed_mm_s"] == TARGET_SPEED_MM_S]
+                fid = float(np.nanmean([c["fidelity"] for c in sel])) if sel else float("nan")
+                buzz = float(np.mean([c["buzz_mn"] for c in sel])) if sel else float("nan")
+                met = None
+                if sel and (min_fid or max_buzz):
+                    met = bool((min_fid is None or fid >= min_fid) and (max_buzz is None or buzz <= max_buzz))
+                row.update({f"{surface_set}_fidelity": fid, f"{surface_set}_buzz_mn": buzz, f"{surface_set}_met": met})
+                found = found or bool(sel)
+            if found:
+                out.append(row)
+    return out
+
+
+def _targets_markdown(rows: list[dict]) -> str:
+    from depth.report import markdown_table
+
+    def met(v):
+        return "-" if v is None else ("met" if v else "**not met**")
+
+    cols = ["case", "spacing_um", "target", "tuning fidelity", "tuning buzz_mn", "tuning", "held-out fidelity",
+            "held-out buzz_mn", "held-out"]
+    return markdown_table(cols, [[r["case"], r["spacing_um"], r["target"], r["tuning_fidelity"], r["tuning_buzz_mn"],
+                                  met(r["tuning_met"]), r["held-out_fidelity"], r["held-out_buzz_mn"],
+                                  met(r["held-out_met"])] for r in rows])
+
+
 def _markdown(result: dict, bounds: dict, stem: str = "bench_noise") -> str:
     from depth.report import markdown_table
 
@@ -233,8 +283,13 @@ def _markdown(result: dict, bounds: dict, stem: str = "bench_noise") -> str:
             "0.3-5 cycles/mm on the skin, buzz above max(150 Hz, 1.5 x the band top at the stroke's speed), "
             "grid-band force between the two, the largest force step while sliding.",
             f"Rendering under test: {json.dumps(result.get('surface_params', {}))}.",
-            "", f"![fidelity and buzz against noise level]({stem}.png)", "",
-            "## Summary (mean over noise seeds)", "",
+            "", f"![fidelity and buzz against noise level]({stem}.png)", ""]
+    if result.get("targets"):
+        body += ["## Against the issue's targets", "",
+                 f"Rigid surface, the default sim profile, {TARGET_SPEED_MM_S:g} mm/s; means over noise seeds "
+                 "(tuning: the set every default was chosen on; held-out: a skin variant and noise seeds no "
+                 "parameter saw).", "", _targets_markdown(result["targets"])]
+    body += ["## Summary (mean over noise seeds)", "",
             "`none`: the clean surface rendered blind (spectral noise estimate); `none, says clean`: the same "
             "file with `z_std_m` = 0.", "",
             markdown_table(["set", "spacing_um", "noise", "level_um", "speed_mm_s", "n", "fidelity", "buzz_mn",
@@ -313,7 +368,8 @@ def run(args: argparse.Namespace) -> int:
     bad = [c for c in result["cases"]
            if (args.min_fidelity is not None and not c["fidelity"] >= args.min_fidelity)
            or (args.max_buzz_mn is not None and not c["buzz_mn"] <= args.max_buzz_mn)]
-    result.update(bounds=bounds, bounds_held=not bad, violations=len(bad))
+    result.update(bounds=bounds, bounds_held=not bad, violations=len(bad),
+                  targets=target_rows(result["cases"]) if not args.heightfield else [])
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     stem = args.report_name

@@ -85,3 +85,22 @@ def test_sim_stylus_takes_encoder_and_latency_from_its_profile():
     moving = slice(1000, 1500)
     lagged = np.round(truth[moving.start - 1:moving.stop - 1] / info.encoder_resolution_m) * info.encoder_resolution_m
     assert np.array_equal(readings[moving], lagged)  # each reading is one period (1 ms) late
+
+
+def test_target_table_says_where_the_targets_hold():
+    from palpation.noise_bench import target_rows
+
+    def case(surface, noise, level, fid, buzz, seed=1):
+        return {"surface": f"{surface} 80 µm", "spacing_um": 80.0, "noise": noise, "level_um": level,
+                "speed_mm_s": 10.0, "seed": seed, "fidelity": fid, "buzz_mn": buzz}
+
+    cases = [case("tuning", "correlated", 25.0, 0.80, 0.9), case("held-out", "correlated", 25.0, 0.78, 1.4, 101),
+             case("held-out", "correlated", 25.0, 0.70, 0.2, 102), case("tuning", "none, says clean", 0.0, 0.95, 2.0),
+             case("held-out", "none, says clean", 0.0, 0.89, 0.1), case("tuning", "correlated", 10.0, 0.1, 9.0)]
+    rows = {r["case"]: r for r in target_rows(cases)}
+    corr = rows["correlated 25 µm"]
+    assert corr["tuning_met"] is True
+    assert corr["held-out_fidelity"] == pytest.approx(0.74) and corr["held-out_buzz_mn"] == pytest.approx(0.8)
+    assert corr["held-out_met"] is False  # mean fidelity 0.74 < 0.75
+    clean = rows["none, says clean"]
+    assert clean["tuning_met"] is True and clean["held-out_met"] is False  # buzz is not a target there

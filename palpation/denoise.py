@@ -197,11 +197,14 @@ def _gain(spec: _Spectrum, noise: NoiseSpectrum, mean_noise: NoiseSpectrum | Non
     return gain
 
 
-def denoise_wiener(z: np.ndarray, noise: NoiseSpectrum | float | None = None) -> np.ndarray:
+def denoise_wiener(z: np.ndarray, noise: NoiseSpectrum | float | None = None,
+                   patch_cells: int | None = None) -> np.ndarray:
     """Wiener filter of a height map (float64, unit of ``z``).
 
     ``noise``: a :class:`NoiseSpectrum`, a white-noise standard deviation, or ``None`` for
-    the spectral estimate of :func:`estimate_noise_spectrum`.
+    the spectral estimate of :func:`estimate_noise_spectrum`.  ``patch_cells``: the locally
+    adaptive filter of :mod:`palpation.local_wiener` with patches of that side (cells);
+    ``None``: one Wiener filter for the whole map.
     """
     z = np.asarray(z, dtype=np.float64)
     if noise is None:
@@ -210,6 +213,10 @@ def denoise_wiener(z: np.ndarray, noise: NoiseSpectrum | float | None = None) ->
         noise = NoiseSpectrum(float(noise), 0.0, "given (white)")
     if not noise.std_m > 0:
         return z.copy()
+    if patch_cells is not None:
+        from palpation.local_wiener import denoise_local
+
+        return denoise_local(z, noise.std_m, noise.correlation_cells, patch_cells)
     spec = _Spectrum(z)
     return spec.filtered(_gain(spec, noise))
 
@@ -234,7 +241,7 @@ def claim_scale(z: np.ndarray, z_std_m: np.ndarray) -> float:
 
 
 def denoise_with_std(z: np.ndarray, z_std_m: np.ndarray, correlation_cells: float | None = None,
-                     check_claim: bool = True) -> np.ndarray:
+                     check_claim: bool = True, patch_cells: int | None = None) -> np.ndarray:
     """Locally stationary Wiener filter driven by each cell's 1σ uncertainty ``z_std_m``.
 
     ``correlation_cells``: the error's correlation length; ``None`` fits it to the spectrum
@@ -243,7 +250,9 @@ def denoise_with_std(z: np.ndarray, z_std_m: np.ndarray, correlation_cells: floa
     estimate's lost relief, which smoothing cannot restore); ``False`` takes it as it is.
     The filter is evaluated at the levels ``_LADDER x max(z_std_m)`` and each cell
     interpolates linearly between the two that bracket its own ``z_std_m``; a cell with
-    ``z_std_m = 0`` keeps its height exactly.
+    ``z_std_m = 0`` keeps its height exactly (only the levels some cell needs are evaluated).
+    ``patch_cells``: each level filtered by the locally adaptive filter of
+    :mod:`palpation.local_wiener` (patches of that side); ``None``: the global Wiener filter.
     """
     z = np.asarray(z, dtype=np.float64)
     std = np.asarray(z_std_m, dtype=np.float64)
@@ -264,9 +273,20 @@ def denoise_with_std(z: np.ndarray, z_std_m: np.ndarray, correlation_cells: floa
     position = np.interp(std, levels, np.arange(len(levels)))
     lower = np.floor(position).astype(int)
     frac = position - lower
+    needed = set(np.unique(lower).tolist()) | {k + 1 for k in np.unique(lower[frac > 0]).tolist()}
+
+    def filtered(k: int) -> np.ndarray:
+        if k == 0 or k not in needed:
+            return z
+        if patch_cells is not None:
+            from palpation.local_wiener import denoise_local
+
+            return denoise_local(z, float(levels[k]), corr, patch_cells)
+        return spec.filtered(_gain(spec, NoiseSpectrum(float(levels[k]), corr), mean_noise))
+
     previous = z
     for k in range(len(levels)):
-        current = z if k == 0 else spec.filtered(_gain(spec, NoiseSpectrum(float(levels[k]), corr), mean_noise))
+        current = filtered(k)
         if k > 0:
             sel = lower == k - 1
             out[sel] = previous[sel] * (1.0 - frac[sel]) + current[sel] * frac[sel]

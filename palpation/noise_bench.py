@@ -327,7 +327,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--min-fidelity", type=float, default=None, help="exit 1 if any case's fidelity is lower")
     parser.add_argument("--max-buzz-mn", type=float, default=None, help="exit 1 if any case's buzz is higher (mN)")
     parser.add_argument("--tip-radius-um", type=float, default=None, help="rendering under test: tip radius, µm (default 50)")
-    parser.add_argument("--denoise", choices=("wiener", "spectral", "white", "none"), default="wiener",
+    parser.add_argument("--denoise", choices=("wiener", "spectral", "global", "white", "none"), default="wiener",
                         help="rendering under test: noise rejection (default wiener)")
     parser.add_argument("--passband-cyc-per-mm", type=float, default=5.0,
                         help="rendering under test: band limit on the skin, cycles/mm (default 5; 0: none)")

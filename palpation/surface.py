@@ -20,8 +20,11 @@ The surface that is touched is therefore (:func:`touchable_heights`):
 1. **denoised** (:mod:`palpation.denoise`), ``denoise="wiener"`` (the default): driven by the
    heightfield's own per-cell uncertainty ``z_std_m`` when the file holds it (a cell that
    says it is clean keeps its height), otherwise by a spectral estimate of the error that
-   handles correlated error, not only white; ``"spectral"`` ignores ``z_std_m``, ``"white"``
-   is the white-noise (Immerkær) Wiener filter of earlier versions, ``"none"`` skips it;
+   handles correlated error, not only white -- both through the locally adaptive
+   (sliding-window DCT, :mod:`palpation.local_wiener`) Wiener filter with patches of about
+   2 mm of skin; ``"spectral"`` ignores ``z_std_m``, ``"global"`` is the one-spectrum Wiener
+   filter of the previous version, ``"white"`` the white-noise (Immerkær) Wiener filter of
+   earlier ones, ``"none"`` skips it;
 2. **touched by a spherical tip** of radius ``tip_radius_m`` (:mod:`palpation.tip`): the
    surface the tip's lowest point rides on, the morphological dilation of the heightfield by
    the sphere.  It replaces the Gaussian "band-limit" of earlier versions, which flattened
@@ -48,13 +51,14 @@ import numpy as np
 from scipy import ndimage
 
 from palpation.denoise import denoise_wiener, denoise_with_std, estimate_noise_spectrum, estimate_noise_std
+from palpation.local_wiener import patch_cells
 from palpation.params import non_negative, positive
 from palpation.tip import tip_surface
 
 __all__ = ["Surface", "SurfaceParams", "estimate_noise_std", "estimate_noise_spectrum", "denoise_wiener",
            "touchable_heights", "bandlimited_heights", "skin_lowpass", "upsample_factor", "DEFAULT_TIP_RADIUS_M", "DENOISE_METHODS"]
 
-DENOISE_METHODS = ("wiener", "spectral", "white", "none")
+DENOISE_METHODS = ("wiener", "spectral", "global", "white", "none")
 #: Default tip radius on the skin, metres (see ``assets/docs/force_quality.md`` for the choice).
 DEFAULT_TIP_RADIUS_M = 50e-6
 
@@ -70,7 +74,8 @@ class SurfaceParams:
         0 is a point tip.
     denoise : str
         ``"wiener"`` (default: ``z_std_m`` when the heightfield has it, else the spectral
-        estimate), ``"spectral"``, ``"white"`` or ``"none"`` (see the module docstring).
+        estimate; locally adaptive), ``"spectral"``, ``"global"``, ``"white"`` or ``"none"``
+        (see the module docstring).
     passband_cyc_per_mm : float or None
         Top of the kept band on the skin, cycles/mm (default 5); nothing above 1.5 times it
         is rendered.  ``None`` disables the band limit.
@@ -87,12 +92,20 @@ class SurfaceParams:
             raise ValueError(f"SurfaceParams.denoise must be one of {DENOISE_METHODS}, got {self.denoise!r}")
 
 
-def denoised_heights(z: np.ndarray, params: SurfaceParams, z_std_m: np.ndarray | None = None) -> np.ndarray:
-    """``z`` (metres) after the noise rejection ``params.denoise`` (float64, metres)."""
+def denoised_heights(z: np.ndarray, params: SurfaceParams, z_std_m: np.ndarray | None = None,
+                     spacing_m: tuple[float, float] | None = None) -> np.ndarray:
+    """``z`` (metres) after the noise rejection ``params.denoise`` (float64, metres).
+
+    ``spacing_m`` (dy, dx), metres: sets the locally adaptive filter's patch
+    (:func:`palpation.local_wiener.patch_cells`); ``None`` takes the bundled sample's 80 µm.
+    """
     out = np.asarray(z, dtype=np.float64)
-    if params.denoise == "wiener" and z_std_m is not None:
-        return denoise_with_std(out, z_std_m)
+    patch = patch_cells(spacing_m if spacing_m is not None else (80e-6, 80e-6))
+    if params.denoise in ("wiener", "global") and z_std_m is not None:
+        return denoise_with_std(out, z_std_m, patch_cells=patch if params.denoise == "wiener" else None)
     if params.denoise in ("wiener", "spectral"):
+        return denoise_wiener(out, patch_cells=patch)
+    if params.denoise == "global":
         return denoise_wiener(out)
     if params.denoise == "white":
         return denoise_wiener(out, estimate_noise_std(out))
@@ -108,7 +121,7 @@ def touchable_heights(z: np.ndarray, spacing_m: tuple[float, float], params: Sur
 
     ``z_std_m``: the heightfield's per-cell 1σ uncertainty (metres) when it has one.
     """
-    out = tip_surface(denoised_heights(z, params, z_std_m), spacing_m, params.tip_radius_m)
+    out = tip_surface(denoised_heights(z, params, z_std_m, spacing_m), spacing_m, params.tip_radius_m)
     if params.passband_cyc_per_mm is not None:
         out = skin_lowpass(out, spacing_m, params.passband_cyc_per_mm,
                            upsample_factor(spacing_m, params.passband_cyc_per_mm))

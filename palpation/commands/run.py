@@ -54,7 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="radius of the spherical tip on the skin, µm (default 50; 0: a point)")
     parser.add_argument("--bandlimit-um", type=float, default=None,
                         help="deprecated alias of --tip-radius-um (the Gaussian band-limit is gone)")
-    parser.add_argument("--denoise", choices=("wiener", "spectral", "white", "none"), default="wiener",
+    parser.add_argument("--denoise", choices=("wiener", "spectral", "global", "white", "none"), default="wiener",
                         help="surface noise rejection (default wiener: the file's z_std_m if it has one, "
                              "else a spectral estimate of correlated error)")
     parser.add_argument("--reference-heightfield", metavar="FILE.npz", default=None,

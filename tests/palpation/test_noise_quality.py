@@ -25,10 +25,10 @@ from palpation.velocity import KalmanVelocity, LowpassVelocity
 #: buzz is compared with the clean surface's own: at 40 mm/s the clean texture itself puts
 #: 20 mN above the buzz cutoff (300 Hz there), which no noise rejection can remove.
 CORNERS = [
-    ("correlated", 25e-6, 80e-6, 10.0, 0.80, 1.5),
-    ("white", 10e-6, 30e-6, 5.0, 0.75, 1.0),
-    ("correlated", 25e-6, 100e-6, 20.0, 0.85, 5.0),
-    ("correlated", 10e-6, 30e-6, 40.0, 0.72, 3.0),
+    ("correlated", 25e-6, 80e-6, 10.0, 0.83, 1.5),
+    ("white", 10e-6, 30e-6, 5.0, 0.79, 1.0),
+    ("correlated", 25e-6, 100e-6, 20.0, 0.87, 5.0),
+    ("correlated", 10e-6, 30e-6, 40.0, 0.74, 3.0),
 ]
 #: The target corner's absolute bound on buzz (mN): 25 µm correlated error, 80 µm grid, 10 mm/s.
 MAX_BUZZ_MN = 2.0

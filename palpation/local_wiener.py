@@ -1,0 +1,125 @@
+"""A locally adaptive Wiener filter for correlated error: sliding-window DCT, two stages.
+
+The global Wiener filter of :mod:`palpation.denoise` takes one signal spectrum for the whole
+map, but skin is not stationary: a furrow crosses one part of the patch, a wrinkle another, and
+flat skin lies between.  Estimated over the whole map, the signal power is too low where the
+texture is and too high where it is not, so the texture is smoothed and the flat parts keep
+their error.  Here the signal power is estimated *per patch* (about 2 mm of skin), in the
+patch's 2-D DCT, in two stages (the scheme of the second step of BM3D, Dabov et al. 2007,
+without the block matching; Yu & Sapiro 2011 for sliding-window DCT denoising):
+
+1. a pilot estimate: each coefficient kept if it exceeds :data:`HARD_THRESHOLD` times the
+   noise's standard deviation in that coefficient, else zeroed;
+2. the empirical Wiener filter: each coefficient of the noisy patch scaled by
+   ``B^2 / (B^2 + V)``, ``B`` the pilot's coefficient and ``V`` the noise variance there.
+
+Overlapping patches (stride :func:`patch_stride`) are averaged with weights ``1 / sum(gain^2)``
+(patches that keep less noise count more).  The noise variance per coefficient follows from the
+error's model, :class:`palpation.denoise.NoiseSpectrum`: white noise through a Gaussian of ``l``
+cells has the autocorrelation ``sigma^2 exp(-d^2 / 4 l^2)`` (separable), so the variance of DCT
+coefficient ``(k, m)`` is ``sigma^2 (c_k' R c_k)(c_m' R c_m)`` with ``c_k`` the DCT basis vector.
+Correlated error, whose power lies in the patch's low coefficients, is told from texture by how
+much it stands out *there*, not by the map's average.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["denoise_local", "patch_cells", "patch_stride", "coefficient_variance", "PATCH_MM", "HARD_THRESHOLD"]
+
+#: Side of a patch on the skin, mm (chosen on the tuning surface among 0.7-3.2 mm at 30, 80 and
+#: 100 µm grids: about 2 mm was best at every spacing; see ``assets/docs/force_quality.md``).
+PATCH_MM = 2.0
+#: Smallest and largest patch side, cells.
+PATCH_CELLS_RANGE = (8, 64)
+#: Pilot stage: coefficients below this many noise standard deviations are zeroed.
+HARD_THRESHOLD = 2.7
+#: Patch rows processed at once (bounds the memory: rows x columns x side^2 values).
+_CHUNK_ROWS = 8
+
+
+def patch_cells(spacing_m: tuple[float, float] | float) -> int:
+    """Patch side (cells, even) for a grid of ``spacing_m`` (metres): :data:`PATCH_MM` of skin,
+    clamped to :data:`PATCH_CELLS_RANGE`."""
+    spacing = float(min(spacing_m)) if isinstance(spacing_m, (tuple, list)) else float(spacing_m)
+    n = int(round(PATCH_MM * 1e-3 / spacing / 2.0)) * 2
+    return max(PATCH_CELLS_RANGE[0], min(PATCH_CELLS_RANGE[1], n))
+
+
+def patch_stride(n: int) -> int:
+    """Stride between patches (cells): an eighth of the side, at least 2."""
+    return max(2, n // 8)
+
+
+def coefficient_variance(n: int, correlation_cells: float) -> np.ndarray:
+    """Variance (unit-variance noise) of each 2-D DCT coefficient of an ``n`` x ``n`` patch
+    of white noise through a Gaussian of ``correlation_cells`` (0: white, all ones)."""
+    from scipy import fft
+
+    if correlation_cells <= 0:
+        return np.ones((n, n))
+    basis = fft.dct(np.eye(n), norm="ortho", axis=0)
+    d = np.arange(n)
+    r = np.exp(-((d[:, None] - d[None, :]) ** 2) / (4.0 * correlation_cells ** 2))
+    v = np.einsum("ki,ij,kj->k", basis, r, basis)
+    return np.outer(v, v)
+
+
+def _pass(padded: np.ndarray, n: int, step: int, gain_of) -> np.ndarray:
+    """One sliding-window pass: each patch's DCT scaled by ``gain_of(coefficients, rows)``
+    (returns the scaled coefficients and the weights), inverted and averaged back."""
+    from numpy.lib.stride_tricks import sliding_window_view
+    from scipy import fft
+
+    windows = sliding_window_view(padded, (n, n))[::step, ::step]
+    out = np.zeros(padded.shape)
+    weight = np.zeros(padded.shape)
+    rows, cols = windows.shape[:2]
+    for r0 in range(0, rows, _CHUNK_ROWS):
+        chunk = windows[r0:r0 + _CHUNK_ROWS]
+        coeffs, w = gain_of(fft.dctn(chunk, axes=(2, 3), norm="ortho"), slice(r0, r0 + _CHUNK_ROWS))
+        blocks = fft.idctn(coeffs, axes=(2, 3), norm="ortho")
+        y0 = r0 * step
+        h = chunk.shape[0]
+        for i in range(n):
+            ys = slice(y0 + i, y0 + i + h * step, step)
+            for j in range(n):
+                xs = slice(j, j + cols * step, step)
+                out[ys, xs] += blocks[:, :, i, j] * w
+                weight[ys, xs] += w
+    return out / np.maximum(weight, 1e-300)
+
+
+def denoise_local(z: np.ndarray, std_m: float, correlation_cells: float, n: int) -> np.ndarray:
+    """Two-stage sliding-window DCT Wiener filter of ``z`` (float64, unit of ``z``) for error of
+    ``std_m`` rms correlated over ``correlation_cells`` (see the module docstring); ``n``: the
+    patch side, cells (reduced to the map's smaller side)."""
+    z = np.asarray(z, dtype=np.float64)
+    n = int(min(n, min(z.shape)))
+    if not std_m > 0 or n < 4:
+        return z.copy()
+    step = patch_stride(n)
+    variance = coefficient_variance(n, correlation_cells) * std_m ** 2
+    threshold = HARD_THRESHOLD * np.sqrt(variance)
+    padded = np.pad(z, n, mode="reflect")
+
+    def hard(coeffs, _rows):
+        keep = np.abs(coeffs) > threshold
+        keep[:, :, 0, 0] = True  # the patch's mean is not noise's to remove
+        return coeffs * keep, 1.0 / np.maximum(keep.sum(axis=(2, 3)), 1)
+
+    pilot = _pass(padded, n, step, hard)
+    from numpy.lib.stride_tricks import sliding_window_view
+    from scipy import fft
+
+    pilot_windows = sliding_window_view(pilot, (n, n))[::step, ::step]
+
+    def wiener(coeffs, rows):
+        b2 = fft.dctn(pilot_windows[rows], axes=(2, 3), norm="ortho") ** 2
+        gain = b2 / (b2 + variance)
+        gain[:, :, 0, 0] = 1.0
+        return coeffs * gain, 1.0 / np.maximum(np.sum(gain * gain, axis=(2, 3)), 1e-12)
+
+    out = _pass(padded, n, step, wiener)
+    return out[n:-n, n:-n]

@@ -31,6 +31,9 @@ __all__ = ["KalmanVelocity", "LowpassVelocity", "FoawVelocity", "make_velocity_e
            "DEFAULT_ACCELERATION_M_S2"]
 
 #: Acceleration scale of a hand stroking skin (m/s^2, device frame): the process noise.
+#: Chosen among 0.25-8 on the tuning surface (``python -m palpation.bench_force_choices``,
+#: ``reports/force_choices.md``): lower cuts the buzz the velocity's noise puts into the
+#: damping; 0.5 is the tremor and the raster's turns, not lower.
 DEFAULT_ACCELERATION_M_S2 = 0.5
 
 
@@ -74,11 +77,14 @@ class KalmanVelocity:
         Servo period, s.
     resolution_m : float
         Encoder resolution, metres (device frame); 0 is treated as 1 µm of jitter.
-    acceleration_m_s2 : float
-        Acceleration scale of the motion (process noise), m/s^2.
+    acceleration_m_s2 : float or None
+        Acceleration scale of the motion (process noise), m/s^2; ``None``:
+        :data:`DEFAULT_ACCELERATION_M_S2` as it is when the filter is made.
     """
 
-    def __init__(self, period_s: float, resolution_m: float, acceleration_m_s2: float = DEFAULT_ACCELERATION_M_S2):
+    def __init__(self, period_s: float, resolution_m: float, acceleration_m_s2: float | None = None):
+        if acceleration_m_s2 is None:
+            acceleration_m_s2 = DEFAULT_ACCELERATION_M_S2
         std = max(resolution_m, 1e-6) / math.sqrt(12.0)
         self.alpha, self.beta = alpha_beta_gains(period_s, std, acceleration_m_s2)
         self.period_s = period_s

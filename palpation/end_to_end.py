@@ -69,6 +69,7 @@ def prepare_chain(config: SynthConfig, work_dir: str | Path) -> dict:
     from depth.lightfield.model import save_lightfield_npz
     from depth.synthetic.lightfield import synthesize_lightfield
     from palpation.cli import main
+    from palpation.denoise import claim_scale, estimate_noise_spectrum
     from palpation.surface import SurfaceParams, denoised_heights
 
     work = Path(work_dir)
@@ -85,7 +86,7 @@ def prepare_chain(config: SynthConfig, work_dir: str | Path) -> dict:
         estimate = data["z"].astype(np.float64)
         z_std = data["z_std_m"].astype(np.float64) if "z_std_m" in data.files else None
     t = truth.z.astype(np.float64)
-    rendered = denoised_heights(estimate, SurfaceParams(), z_std)
+    rendered = denoised_heights(estimate, SurfaceParams(), z_std, (config.spacing_m, config.spacing_m))
     err = (estimate - estimate.mean()) - (t - t.mean())
     return {"paths": {"lightfield": str(lf_path), "estimate": str(est_path), "truth": str(truth_path),
                       "truth_blind": str(blind_path)},
@@ -96,6 +97,8 @@ def prepare_chain(config: SynthConfig, work_dir: str | Path) -> dict:
             "estimate_rms_error_m": float(np.sqrt(np.mean(err ** 2))),
             "estimate_has_z_std_m": z_std is not None,
             "z_std_m_rms": float(np.sqrt(np.mean(z_std ** 2))) if z_std is not None else None,
+            "spectral_noise_floor_m": estimate_noise_spectrum(estimate).std_m,
+            "claim_scale": claim_scale(estimate, z_std) if z_std is not None else None,
             "slope_bands": slope_band_agreement(estimate, t, config.spacing_m),
             "slope_bands_rendered": slope_band_agreement(rendered, t, config.spacing_m)}
 
@@ -243,8 +246,11 @@ def _report_body(rows: list[dict], chains: list[dict], default_tip_um: float, ma
     """The report's text and tables, every figure from ``rows`` / ``chains``."""
     seeds = sorted({r["seed"] for r in rows})
     base = [r for r in rows if r["tissue"] == "rigid" and r["tip_radius_um"] == default_tip_um]
-    cols = ["seed", "parallax", "depth_per_disparity_m", "truth_disparity_span_px", "truth_relief_rms_m",
-            "estimate_relief_rms_m", "estimate_rms_error_m", "z_std_m_rms", "lateral_force_correlation",
+    for r in rows:
+        r["depth_per_disparity_um"] = r["depth_per_disparity_m"] * 1e6
+    cols = ["seed", "parallax", "depth_per_disparity_um", "truth_disparity_span_px", "truth_relief_rms_m",
+            "estimate_relief_rms_m", "estimate_rms_error_m", "z_std_m_rms", "spectral_noise_floor_m",
+            "lateral_force_correlation",
             "lateral_force_correlation_truth_rendered_blind", "fidelity_estimate_vs_truth", "fidelity_truth",
             "buzz_estimate_n"]
     tip_rows = [r for r in rows if r["tissue"] == "rigid" and r["parallax"] in ("realistic x1", "as filed")]
@@ -258,11 +264,16 @@ def _report_body(rows: list[dict], chains: list[dict], default_tip_um: float, ma
                  for c in chains for stage, key in (("depth estimate", "slope_bands"),
                                                     ("after the renderer's denoising", "slope_bands_rendered"))]
     z_std = [r for r in base if r["estimate_has_z_std_m"]]
-    zs_text = ("The estimate carries `z_std_m` in every case and is rendered with it (locally stationary Wiener "
-               f"filter); its rms claims {min(r['z_std_m_rms'] for r in z_std) * 1e6:.0f}-"
+    zs_text = ("The estimate carries `z_std_m` in every case and is rendered with it (the default rendering: the "
+               "locally adaptive Wiener filter driven by `z_std_m`, the claim capped at the noise floor of the "
+               f"estimate's own spectrum); its rms claims {min(r['z_std_m_rms'] for r in z_std) * 1e6:.0f}-"
                f"{max(r['z_std_m_rms'] for r in z_std) * 1e6:.0f} µm where the estimate's rms error is "
                f"{min(r['estimate_rms_error_m'] for r in z_std) * 1e6:.0f}-"
-               f"{max(r['estimate_rms_error_m'] for r in z_std) * 1e6:.0f} µm."
+               f"{max(r['estimate_rms_error_m'] for r in z_std) * 1e6:.0f} µm and the noise floor of its own spectrum "
+               f"(`spectral_noise_floor_m`, the level the claim is capped at) is "
+               f"{min(r['spectral_noise_floor_m'] for r in z_std) * 1e6:.1f}-"
+               f"{max(r['spectral_noise_floor_m'] for r in z_std) * 1e6:.1f} µm: the rest of its error is relief it lost "
+               "(the per-band table below), which smoothing cannot restore."
                if len(z_std) == len(base) else
                f"{len(z_std)} of {len(base)} estimates carry `z_std_m`; the others are rendered blind (spectral estimate).")
     return "\n".join([

@@ -137,13 +137,18 @@ class DeviceState:
 
     ``t_s``: the device's (or host's) timestamp, seconds; ``position_m`` (3,) metres in the
     device frame; ``velocity_m_s`` (3,) m/s when the device measures it, else ``None``;
-    ``buttons``: bit mask of pressed buttons.
+    ``buttons``: bit mask of pressed buttons; ``force_cut``: the device itself cut the force
+    since the previous reading (its firmware keep-alive watchdog tripped), so whatever force the
+    host believes is on is not: the host must treat the force as off and bring it back only by
+    the engage rule (a device that then receives a non-zero command would otherwise apply it at
+    once, skipping the ramp).
     """
 
     t_s: float
     position_m: np.ndarray
     velocity_m_s: np.ndarray | None = None
     buttons: int = 0
+    force_cut: bool = False
 
 
 class HapticDevice(abc.ABC):

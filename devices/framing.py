@@ -30,7 +30,26 @@ __all__ = [
     "pack_f32",
     "unpack_f32",
     "cobs_max_encoded",
+    "STATUS_FORCE_ON",
+    "STATUS_WATCHDOG",
+    "STATUS_CLAMPED",
+    "STATUS_FAULT",
+    "device_cut_force",
 ]
+
+#: status bits of the DIY serial STATE frame and the HID STATE report (one firmware enum):
+#: force on, the firmware's keep-alive watchdog cut the force, the last command was clamped, fault
+STATUS_FORCE_ON, STATUS_WATCHDOG, STATUS_CLAMPED, STATUS_FAULT = 0x01, 0x02, 0x04, 0x08
+
+
+def device_cut_force(status: int, previous_status: int) -> bool:
+    """Whether a STATE's ``status`` says the firmware's watchdog cut the force since ``previous_status``.
+
+    The firmware sets :data:`STATUS_WATCHDOG` when the host's commands stopped for longer than
+    its keep-alive and it zeroed the motors; the bit stays set until the next force command.
+    Only the rising edge counts, so one cut is reported once.
+    """
+    return bool(status & STATUS_WATCHDOG) and not previous_status & STATUS_WATCHDOG
 
 
 def crc16(data: bytes, init: int = 0xFFFF) -> int:

@@ -39,7 +39,7 @@ import numpy as np
 from devices.base import (DeviceDisconnected, DeviceInfo, DeviceState, DeviceTimeout, HapticDevice,
                           ProtocolError)
 from devices.description import Description, build_description
-from devices.framing import append_crc16, pack_f32, strip_crc16, unpack_f32
+from devices.framing import append_crc16, device_cut_force, pack_f32, strip_crc16, unpack_f32
 from devices.link import PERMISSION_HINT, LinkDevice, option_float
 
 __all__ = ["REPORT_DESCRIPTOR", "REPORT_SIZE", "REPORT_STATE", "REPORT_FORCE", "REPORT_DESCRIPTION", "HID_PROTOCOL_VERSION",
@@ -323,8 +323,10 @@ class HidHapticDevice(LinkDevice):
                                         f"last: {bad[-1]}") from None
         _, echoed, status, buttons, t_us, pos, vel = newest
         self._check_echo(echoed)
+        cut = device_cut_force(status, self.last_status)
         self.last_status = status
-        return DeviceState(t_s=self._device_time(t_us), position_m=pos, velocity_m_s=vel, buttons=buttons)
+        return DeviceState(t_s=self._device_time(t_us), position_m=pos, velocity_m_s=vel, buttons=buttons,
+                           force_cut=cut)
 
 
     def _check_echo(self, echoed: int) -> None:

@@ -55,8 +55,9 @@ from palpation.params import integer_at_least, non_negative, positive
 __all__ = ["SafetyParams", "SafetyEnvelope", "SafetyEvent", "event_dicts", "event_fields", "event_summary",
            "EVENT_KINDS"]
 
-#: event kinds: trips (``fault``, ``nan``, ``watchdog``, ``deadline``) and the returns of force
-EVENT_KINDS = ("fault", "nan", "watchdog", "deadline", "engaged", "resumed", "cap_lifted")
+#: event kinds: trips (``fault``, ``nan``, ``watchdog``, ``deadline``, ``device_cut``: the device's
+#: own firmware watchdog cut the force) and the returns of force; append only (the HUD codes index it)
+EVENT_KINDS = ("fault", "nan", "watchdog", "deadline", "engaged", "resumed", "cap_lifted", "device_cut")
 
 #: one safety event: (t_s, kind, detail, |F| before (N), |F| after (N))
 SafetyEvent = tuple[float, str, str, float, float]

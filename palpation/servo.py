@@ -192,6 +192,7 @@ class ServoResult:
     fault: str = ""
     safety_trips: int = 0
     watchdog_trips: int = 0
+    device_cuts: int = 0
     nan_trips: int = 0
     deadline_trips: int = 0
     scheduler: str = ""
@@ -279,6 +280,7 @@ class ServoLoop:
         self.last_tick = TickInfo()
         self.fault = ""
         self.watchdog_trips = 0
+        self.device_cuts = 0
         self.nan_trips = 0
         self.deadline_trips = 0
         self._deadline_option = deadline
@@ -367,6 +369,10 @@ class ServoLoop:
                 out = safety.fault("non-finite force rendered", "nan", t_s)
                 if pc is not None:
                     pc.reset()
+            elif state.force_cut:  # the firmware zeroed the motors: force returns by the engage rule only
+                self.device_cuts += 1
+                out = safety.stall("device cut the force (its keep-alive watchdog tripped)", math.inf,
+                                   zeroed=True, kind="device_cut", t_s=t_s)
             elif lateness_s > self.safety_params.watchdog_s:
                 self.watchdog_trips += 1
                 out = safety.stall(f"watchdog: tick {lateness_s * 1e3:.2f} ms late", lateness_s, t_s=t_s)
@@ -509,6 +515,7 @@ class ServoLoop:
             result.fault = self.fault
             result.safety_trips = self.safety.trips
             result.watchdog_trips = self.watchdog_trips
+            result.device_cuts = self.device_cuts
             result.nan_trips = self.nan_trips
             result.clock_restarts = getattr(clock, "restarts", 0)
         return result

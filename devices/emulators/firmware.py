@@ -21,6 +21,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from devices.base import DeviceInfo, DeviceState
+from devices.framing import STATUS_CLAMPED, STATUS_FORCE_ON, STATUS_WATCHDOG
 
 __all__ = ["Faults", "FirmwareCore", "ScriptedMechanism"]
 
@@ -152,8 +153,8 @@ class FirmwareCore:
 
     def status_bits(self) -> int:
         with self.lock:
-            return ((1 if np.any(self._force != 0.0) else 0) | (2 if self.watchdog_tripped else 0)
-                    | (4 if self.clamped else 0))
+            return ((STATUS_FORCE_ON if np.any(self._force != 0.0) else 0)
+                    | (STATUS_WATCHDOG if self.watchdog_tripped else 0) | (STATUS_CLAMPED if self.clamped else 0))
 
     def time_to_watchdog(self, now: float) -> float:
         with self.lock:

@@ -22,6 +22,7 @@ import numpy as np
 from devices.base import DeviceError, DeviceInfo, DeviceRejected, DeviceState, ProtocolError
 from devices.description import Description, build_description
 from devices.framing import (FrameSplitter, append_crc16, cobs_decode, cobs_encode, cobs_max_encoded,
+                             STATUS_CLAMPED, STATUS_FAULT, STATUS_FORCE_ON, STATUS_WATCHDOG, device_cut_force,
                              pack_f32, strip_crc16, unpack_f32)
 from devices.link import option_float
 from devices.serial.base import SerialHapticDevice
@@ -42,7 +43,6 @@ MSG = {
 }
 ERROR_CODES = {1: "bad CRC", 2: "unknown message type", 3: "bad length", 4: "unsupported version",
                5: "no HELLO yet (the device was reset or replugged; open the device again)"}
-STATUS_FORCE_ON, STATUS_WATCHDOG, STATUS_CLAMPED, STATUS_FAULT = 0x01, 0x02, 0x04, 0x08
 
 _HELLO = struct.Struct("<BBBHHffff3f3fB")  # version dof flags keepalive_ms rate_hz F K B b min max len
 _STATE = struct.Struct("<I3f3fHB")          # t_us position velocity buttons status
@@ -288,9 +288,10 @@ class DiySerialDevice(SerialHapticDevice):
                     resent += 1
                     self._link.write(self._request)
                 continue
+            cut = device_cut_force(state.status, self.last_status)
             self.last_status = state.status
             return DeviceState(t_s=self._device_time(state.t_us), position_m=state.position_m,
-                               velocity_m_s=state.velocity_m_s, buttons=state.buttons)
+                               velocity_m_s=state.velocity_m_s, buttons=state.buttons, force_cut=cut)
 
 
 def _error_text(body: bytes) -> str:

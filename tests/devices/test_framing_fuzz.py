@@ -231,3 +231,12 @@ def test_inverse3_parser_recovers_every_state_behind_random_noise():
                   if k == "state"]
         assert len(states) == 1
         np.testing.assert_allclose(np.r_[states[0][0], states[0][1]], truth, atol=1e-7)
+
+
+def test_device_cut_force_reports_the_rising_edge_of_the_watchdog_bit_once():
+    from devices.framing import STATUS_CLAMPED, STATUS_FORCE_ON, STATUS_WATCHDOG, device_cut_force
+    assert device_cut_force(STATUS_WATCHDOG, 0)
+    assert device_cut_force(STATUS_WATCHDOG | STATUS_CLAMPED, STATUS_FORCE_ON)
+    assert not device_cut_force(STATUS_WATCHDOG, STATUS_WATCHDOG)      # still set: reported already
+    assert not device_cut_force(STATUS_FORCE_ON | STATUS_CLAMPED, 0)
+    assert not device_cut_force(0, STATUS_WATCHDOG)                    # cleared by the next command

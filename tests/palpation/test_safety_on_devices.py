@@ -8,6 +8,7 @@ late ticks; deadline tests stall the loop for real on the real-time clock.
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -52,6 +53,8 @@ class Hand(HapticDevice):
     def read(self) -> DeviceState:
         p = self.centre + np.array([0.0, 0.0, self.path(self.k)])
         self.k += 1
+        if self.k == getattr(self, "cut_at", None):  # the firmware's keep-alive watchdog fires now
+            self.core.watchdog(math.inf)
         return DeviceState(self.k * 1e-3, p, np.zeros(3))
 
     def write_force(self, force_n) -> None:
@@ -86,7 +89,8 @@ def connect(tmp_path):
         if kind == "direct":
             return hand, hand
         if kind == "hid":
-            backend, _fw = hid_emulator(mechanism=hand, info=info, keepalive_ms=1000)
+            backend, fw = hid_emulator(mechanism=hand, info=info, keepalive_ms=1000)
+            hand.core = fw.core
             return open_device("hid:1209:0001", backend=backend, timeout_ms=500), hand
         if kind == "diy":
             emu = diy_emulator(mechanism=hand, info=info, keepalive_ms=1000, link_path=tmp_path / "ttyDIY")
@@ -94,7 +98,7 @@ def connect(tmp_path):
             emu = inverse3_emulator(mechanism=hand, link_path=tmp_path / "ttyI3")
         emu.start()
         started.append(emu)
-        hand.emu = emu
+        hand.emu, hand.core = emu, emu.core
         return open_device(f"serial:{emu.port}?protocol={kind}", timeout_ms=500, handshake_timeout_s=1.0), hand
 
     yield build
@@ -142,6 +146,51 @@ def test_a_brief_stall_resumes_at_most_the_force_before(connect, kind):
     assert forces[600:690].min() == pytest.approx(before, abs=1e-5)  # ... and the contact did resume
     kinds = [e[1] for e in loop.safety.events]
     assert kinds[:3] == ["engaged", "watchdog", "resumed"]
+
+
+@pytest.mark.parametrize("kind", ["diy", "hid"])
+def test_a_cut_by_the_firmware_watchdog_returns_only_by_the_engage_rule(connect, kind):
+    """1 N contact; the firmware's own keep-alive watchdog cuts the motors (STATUS_WATCHDOG) while
+    the host thinks all is well.  The host must take the force as off: the stylus is still 1.25 mm
+    deep (asking 1 N), so the engage rule never passes and every command after the cut is zero;
+    without the rule the next 1 N command would switch the motors back on at full force."""
+    def path(k):
+        return 0.001 if k < 5 else -0.00125
+
+    device, hand = connect(kind, path)
+    hand.cut_at = 300
+    with device:
+        loop = _loop(device)
+        result = loop.run(SimulatedClock(1e-3), max_ticks=600)
+    forces = np.linalg.norm(np.array(hand.forces), axis=1)
+    assert forces[:290].max() == pytest.approx(1.0, abs=1e-5)
+    assert result.fault == "" and result.device_cuts == 1 and result.watchdog_trips == 0
+    after = forces[310:]
+    assert len(after) > 250 and np.all(after == 0.0)
+    kinds = [e[1] for e in loop.safety.events]
+    assert kinds == ["engaged", "device_cut"]
+
+
+@pytest.mark.parametrize("kind", ["diy", "hid"])
+def test_after_a_firmware_cut_force_ramps_back_in_once_the_stylus_lifts(connect, kind):
+    """The same cut, then the stylus leaves the skin and presses again: force comes back through the
+    engage rule and the envelope's slew limit (never a step to the full force)."""
+    def path(k):
+        return 0.001 if k < 5 else (-0.00125 if k < 320 else (0.001 if k < 400 else -0.00125))
+
+    device, hand = connect(kind, path)
+    hand.cut_at = 300
+    with device:
+        loop = _loop(device)
+        result = loop.run(SimulatedClock(1e-3), max_ticks=700)
+    forces = np.linalg.norm(np.array(hand.forces), axis=1)
+    assert result.device_cuts == 1
+    assert np.all(forces[305:400] == 0.0)
+    back = forces[400:]
+    assert back.max() == pytest.approx(1.0, abs=1e-5)      # the contact did come back ...
+    first = int(np.argmax(back > 0))
+    assert back[first] <= loop.safety.max_step_n + 1e-6 < 1.0  # ... rate-limited in, never a step to 1 N
+    assert [e[1] for e in loop.safety.events][:3] == ["engaged", "device_cut", "engaged"]
 
 
 @pytest.mark.parametrize("kind", KINDS)

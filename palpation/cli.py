@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import shlex
 import sys
 from typing import Sequence
 
@@ -67,6 +68,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser, module = build_parser(argv)
     args = parser.parse_args(argv[1:] if module != RUN_MODULE else argv)
+    args.command_line = " ".join(["palpate", *map(shlex.quote, argv)])  # what a report says wrote it
     try:
         return int(_load(module).run(args) or 0)
     except KeyboardInterrupt:

@@ -28,9 +28,6 @@ cases; the paired-lighting benchmark).
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import time
 from pathlib import Path
 from typing import Any, Sequence
@@ -38,6 +35,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from depth.fileio import atomic_save_bytes
+from depth.report import command_line, machine_facts, write_report
 from depth.bench.cases import make_scene, scene_metrics
 from depth.pipeline import estimate, preset
 from depth.estimation.shift import PhaseShifter, interp_shift
@@ -162,13 +160,6 @@ def lytro_timing(size: int = 380) -> dict[str, Any]:
     return {"size_px": size, "n_views": 9, "runs": out}
 
 
-def _load_average() -> list[float] | None:
-    try:
-        return [round(x, 2) for x in os.getloadavg()]
-    except (AttributeError, OSError):
-        return None
-
-
 def _fmt_stages(stages: dict[str, dict[str, float]]) -> str:
     return ", ".join(f"{k} {v['time_s']:.2f} s (CPU {v['cpu_s']:.2f} s) / {v.get('peak_mib', 0):.0f} MiB"
                      for k, v in stages.items())
@@ -176,9 +167,7 @@ def _fmt_stages(stages: dict[str, dict[str, float]]) -> str:
 
 def to_markdown(report: dict[str, Any]) -> str:
     """The report as Markdown tables."""
-    lines = [f"# Depth benchmark ({report['date']}, {report['machine']}, {report.get('cpus')} CPUs, "
-             f"load average at start {report.get('load_average_at_start')})", "",
-             "Wall times depend on what else the machine runs; CPU is the process time of all threads.", ""]
+    lines = ["Wall times depend on what else the machine runs; CPU is the process time of all threads.", ""]
     bench = report.get("benchmark")
     if bench:
         lines += [f"Generated skin light fields: {bench['n_views']}x{bench['n_views']} views of "
@@ -242,14 +231,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the benchmark, print the Markdown, write ``depth_bench.md`` and ``depth_bench.json``."""
+    command = getattr(args, "command_line", None) or command_line("python -m depth.bench.accuracy", None)
     if args.cases or args.lighting:
-        import sys
-
         from depth.bench import robust
 
-        prog = "palpate bench-depth" if Path(sys.argv[0]).name == "palpate" or "bench-depth" in sys.argv[1:2] \
-            else "python -m depth.bench.accuracy"
-        args.command = prog + " " + " ".join(a for a in sys.argv[1:] if a != "bench-depth")
+        args.command = command
         if args.methods == list(METHODS):
             args.methods = list(robust.DEFAULT_METHODS)
         if args.cases:
@@ -259,9 +245,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.size < 48:
         raise ValueError(f"--size must be at least 48 px (a 15 px border is excluded), got {args.size}")
-    report: dict[str, Any] = {"date": time.strftime("%Y-%m-%d"), "machine": platform.platform(),
-                              "python": platform.python_version(), "cpus": os.cpu_count(),
-                              "load_average_at_start": _load_average()}
+    facts = machine_facts()  # taken at the start: the load average before the run
+    report: dict[str, Any] = {}
     if not args.no_shift:
         report["shift"] = shift_agreement()
     report["benchmark"] = run_benchmark(args.size, args.seeds, args.methods, args.views,
@@ -270,11 +255,11 @@ def run(args: argparse.Namespace) -> int:
     save_figure(report["benchmark"].pop("examples"), args.out_dir / "depth_bench.png")
     if args.lytro:
         report["lytro"] = lytro_timing()
-    markdown = to_markdown(report)
-    args.out_dir.mkdir(parents=True, exist_ok=True)
-    atomic_save_bytes(args.out_dir / "depth_bench.md", markdown.encode("utf-8"))
-    atomic_save_bytes(args.out_dir / "depth_bench.json", json.dumps(report, indent=1).encode("utf-8"))
-    print(markdown)
+    body = to_markdown(report)
+    print(body)
+    md, js = write_report(args.out_dir / "depth_bench.md", "Depth benchmark", body, report, command=command,
+                          facts=facts)
+    print(f"saved {md} and {js}")
     return 0
 
 

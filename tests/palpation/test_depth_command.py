@@ -64,7 +64,9 @@ def test_bench_depth_command_writes_markdown_and_json(tmp_path, capsys):
     for light in summary.values():
         assert set(light) == {"wta_mu1", "paper"}
         assert all(0 <= m["badpix_007"] <= 1 for m in light.values())
-    assert "| paper |" in (tmp_path / "depth_bench.md").read_text()
+    text = (tmp_path / "depth_bench.md").read_text()
+    assert "| paper |" in text and text.startswith("# Depth benchmark\n\nWritten by `palpate bench-depth")
+    assert report["machine"]["cpus"] and report["command"].startswith("palpate bench-depth")
     assert (tmp_path / "depth_bench.png").stat().st_size > 1000
 
 

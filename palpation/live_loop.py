@@ -15,6 +15,8 @@ exactly what ``palpate --sim`` runs -- :func:`~palpation.scene.place_heightfield
   grid, against 30+ ms for a full rebuild -- and a fresh loop takes over with the same device
   and recorder, so the safety envelope re-engages and ramps in: the surface jumped under the
   stylus, and a force step must not reach the hand);
+* the tissue under the surface (``ServoSpec.tissue``: rigid, the default skin or a tissue
+  file), tabulated for the device and placement as ``palpate --sim --tissue`` does;
 * the independent force deadline (:class:`~palpation.deadline.ForceDeadline`, started by
   :meth:`LiveLoop.deadline_running`), shared by every loop the session builds, and one list
   of safety events across them (in the trace's metadata, ``safety_events``, and the HUD).
@@ -36,6 +38,7 @@ from palpation.safety import SafetyEvent, SafetyParams
 from palpation.scene import DEFAULT_SCALE, Scene, build_surface, place_heightfield
 from palpation.servo import RealTimeClock, ServoLoop
 from palpation.surface import SurfaceParams, touchable_heights
+from palpation.tissue import Tissue, TissueParams, build_tissue, tissue_from_option
 from palpation.trace import TraceRecorder, save_trace
 
 __all__ = ["LiveLoop", "DeviceTap", "STATIC_TO_KINETIC"]
@@ -101,6 +104,8 @@ class LiveLoop:
         self._bandlimited: np.ndarray | None = None
         self.deadline: ForceDeadline | None = None
         self.events: list[SafetyEvent] = []
+        self.tissue_params: TissueParams | None = tissue_from_option(getattr(spec, "tissue", None))
+        self.tissue: Tissue | None = None
 
     def to_device(self, p_hf: np.ndarray) -> np.ndarray:
         """Heightfield frame -> device frame under the current placement."""
@@ -115,6 +120,9 @@ class LiveLoop:
             self._bandlimited = touchable_heights(self.heightfield.z, self.heightfield.spacing_m, SurfaceParams(),
                                                   self.heightfield.z_std_m)
         self.surface = build_surface(self.heightfield, self.scene, SurfaceParams(), bandlimited=self._bandlimited)
+        if self.tissue_params is not None:  # tabulated for this placement (about 1 ms; again on a new height gain)
+            self.tissue = build_tissue(self.tissue_params, self.scene.z_scale, info, origin_m=self.scene.origin_m[:2],
+                                       scale=self.scene.scale, extent_m=self.heightfield.extent_m)
 
     def attach(self, device: HapticDevice) -> None:
         """Build the loop on ``device`` (already open), placing the skin in its workspace."""
@@ -162,7 +170,8 @@ class LiveLoop:
     def _make_servo(self) -> None:
         self.servo = self._collecting_warnings(
             lambda: ServoLoop(self.tap, self.surface, self._render, scene=self.scene, recorder=self.recorder,
-                              period_s=1.0 / self.spec.rate_hz, deadline=self.deadline or False))
+                              period_s=1.0 / self.spec.rate_hz, deadline=self.deadline or False,
+                              tissue=self.tissue))
         self.servo.safety.events = self.events  # one list across the loops of the session
         self.servo.in_tick_watchdog = True  # the live loop always runs on the real-time clock
         if hasattr(self.tap.inner, "set_mapping"):

@@ -86,7 +86,9 @@ class ServoSpec:
     the trace's metadata; ``fifo``: ask for ``SCHED_FIFO`` (granted only with the privilege);
     ``record_dir``: where the session trace is saved on exit
     (``None``: not recorded); ``duration_s``: stop by itself after this long (``None``: run
-    until stopped); ``keep_lateness_ticks``: how many per-tick lateness values to return.
+    until stopped); ``keep_lateness_ticks``: how many per-tick lateness values to return;
+    ``tissue``: what lies under the surface, as ``palpate --tissue`` takes it (``rigid``,
+    ``skin`` or a tissue file; :func:`palpation.tissue.tissue_from_option`).
     """
 
     device_uri: str
@@ -105,6 +107,7 @@ class ServoSpec:
     device_factory: str | None = None
     heightfield_path: str | None = None
     fifo: bool = True
+    tissue: str = "rigid"
 
 
 @dataclass

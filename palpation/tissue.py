@@ -73,6 +73,7 @@ from devices.base import DeviceInfo
 from palpation.params import fraction, non_negative, positive
 
 __all__ = ["Layer", "Inclusion", "TissueParams", "Tissue", "TissueFileError", "build_tissue", "load_tissue",
+           "tissue_from_option",
            "parse_tissue", "tissue_response", "relax_state", "force_at_indentation", "indentation_at_force",
            "MAX_TISSUE_FILE_BYTES", "LAYER_NAMES"]
 
@@ -308,6 +309,16 @@ def load_tissue(path: str | os.PathLike) -> TissueParams:
     path = Path(path)
     data = read_json_limited(path, MAX_TISSUE_FILE_BYTES, error=TissueFileError, what="tissue file")
     return parse_tissue(data, where=f"tissue file {path}")
+
+
+def tissue_from_option(text: str | None) -> TissueParams | None:
+    """A ``--tissue`` value: ``'rigid'`` (or ``None``) -> ``None`` (the rigid wall); ``'skin'`` -> the
+    default :class:`TissueParams`; anything else is a tissue file (:func:`load_tissue`)."""
+    if text is None or text == "rigid":
+        return None
+    if text == "skin":
+        return TissueParams()
+    return load_tissue(text)
 
 
 # --------------------------------------------------------------------------------------------

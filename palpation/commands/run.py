@@ -133,17 +133,6 @@ def parse_at(text: str | None) -> tuple[float, float] | None:
     return values[0], values[1]
 
 
-def tissue_from_option(text: str):
-    """``--tissue``: ``'rigid'`` -> ``None``; ``'skin'`` -> the default :class:`TissueParams`; else a file."""
-    from palpation.tissue import TissueParams, load_tissue
-
-    if text == "rigid":
-        return None
-    if text == "skin":
-        return TissueParams()
-    return load_tissue(text)
-
-
 def build_session(args: argparse.Namespace) -> dict:
     """Heightfield, scene, surface, device and parameters from the command line.
 
@@ -165,6 +154,8 @@ def build_session(args: argparse.Namespace) -> dict:
     from palpation.tissue import build_tissue
 
     opts = RunOptions.from_args(args)
+    from palpation.tissue import tissue_from_option
+
     tissue_params = tissue_from_option(args.tissue)
     hf_path = Path(args.heightfield) if args.heightfield else sample_heightfield_path()
     hf = load_heightfield(hf_path)

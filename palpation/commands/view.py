@@ -32,8 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                      help="replay a recorded trace instead of a live session (on the heightfield it was recorded on, "
                           "when --heightfield is not given and that file is still there)")
     parser.add_argument("--lightfield", metavar="LF.npz", help="drape the centre view of this light field over the skin")
-    parser.add_argument("--tissue", metavar="FILE.json",
-                        help="tissue file: its inclusions are drawn into the skin (the haptic session keeps the rigid wall)")
+    parser.add_argument("--tissue", default="rigid", metavar="FILE.json|rigid|skin",
+                        help="what the live session feels under the surface, as palpate --tissue takes it (default "
+                             "rigid); a tissue file's inclusions are also drawn into the skin")
     parser.add_argument("--screenshot", metavar="OUT.png", help="render offscreen, write one frame, exit")
     parser.add_argument("--screenshot-after-s", type=float, default=1.5,
                         help="seconds of session (or replay time) before the screenshot (default 1.5)")
@@ -136,11 +137,13 @@ def run(args: argparse.Namespace) -> int:
     hf_path = _heightfield_path(args, trace)
     hf = load_heightfield(hf_path)
     albedo = _albedo(args.lightfield, hf.z.shape)
-    if getattr(args, "tissue", None):
-        from palpation.tissue import load_tissue
+    tissue_option = getattr(args, "tissue", None) or "rigid"
+    from palpation.tissue import tissue_from_option
+
+    tissue = tissue_from_option(tissue_option)  # checked here: a bad file is refused before the servo starts
+    if tissue is not None and tissue.inclusions:
         from palpation.viewer.inclusions import inclusion_albedo
 
-        tissue = load_tissue(args.tissue)
         albedo = inclusion_albedo(hf.z.shape, hf.spacing_m, tissue.inclusions, albedo, tissue.thickness_mm)
     from palpation.viewer import import_pyglet
 
@@ -161,6 +164,7 @@ def run(args: argparse.Namespace) -> int:
                 hf, args.device or "mouse", record_dir=args.record, heightfield_path=str(hf_path),
                 stiffness_n_per_m=None if args.stiffness_n_per_mm is None else args.stiffness_n_per_mm * 1e3,
                 friction=args.friction, height_gain=args.height_gain, scale=args.scale,
+                tissue=tissue_option,
             )
             try:
                 servo.start()

@@ -1,0 +1,76 @@
+"""The live session (``palpate view``) renders the tissue it is given, as ``palpate --sim`` does."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from depth.estimation.heightfield import Heightfield
+from depth.synthetic.skin_model import generate_skin
+from devices.base import DeviceInfo, DeviceState, HapticDevice, load_profile
+from palpation.live_loop import LiveLoop
+from palpation.realtime import ServoSpec
+
+
+class HeldStylus(HapticDevice):
+    """A stylus held still at ``position_m`` (device frame)."""
+
+    def __init__(self, info: DeviceInfo) -> None:
+        self._info, self.position_m, self.k = info, np.zeros(3), 0
+
+    @property
+    def info(self) -> DeviceInfo:
+        return self._info
+
+    def open(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+    def read(self) -> DeviceState:
+        self.k += 1
+        return DeviceState(self.k * 1e-3, self.position_m.copy(), np.zeros(3))
+
+    def write_force(self, force_n) -> None:
+        pass
+
+
+def _press(hf: Heightfield, tissue: str, depth_m: float) -> tuple[float, LiveLoop]:
+    spec = ServoSpec(device_uri="held", heightfield=("unused", hf.z.shape, "float32"), spacing_m=hf.spacing_m,
+                     live_name="unused", tissue=tissue)
+    loop = LiveLoop(hf, spec)
+    info = load_profile("sim")
+    loop.place(info)
+    stylus = HeldStylus(info)
+    centre = np.array([24 * hf.spacing_m[1], 24 * hf.spacing_m[0], float(hf.z[24, 24]) - depth_m])
+    stylus.position_m = loop.to_device(centre)
+    loop.attach(stylus)
+    force = np.zeros(3)
+    for k in range(800):  # the envelope engages only from a light touch: approach from above first
+        if k < 50:
+            stylus.position_m = loop.to_device(centre + [0.0, 0.0, depth_m + 0.2e-3])
+        else:
+            stylus.position_m = loop.to_device(centre)
+        _, _, force, _, _ = loop.tick(k * 1e-3, 0.0)
+    return float(np.linalg.norm(force)), loop
+
+
+def test_the_live_session_feels_the_tissue_it_is_given():
+    skin = generate_skin((48, 48), 60e-6, seed=2)
+    hf = Heightfield(skin.height_m, skin.spacing_m)
+    rigid, rigid_loop = _press(hf, "rigid", 0.1e-3)
+    soft, soft_loop = _press(hf, "skin", 0.1e-3)
+    assert rigid_loop.servo.tissue is None and soft_loop.servo.tissue is not None
+    assert rigid > 0.05 and 0.0 < soft < 0.8 * rigid, (rigid, soft)
+
+
+def test_a_bad_tissue_option_is_refused_before_the_loop_runs(tmp_path):
+    bad = tmp_path / "t.json"
+    bad.write_text("{\"layers\": 3}")
+    skin = generate_skin((16, 16), 60e-6, seed=2)
+    hf = Heightfield(skin.height_m, skin.spacing_m)
+    spec = ServoSpec(device_uri="held", heightfield=("unused", hf.z.shape, "float32"), spacing_m=hf.spacing_m,
+                     live_name="unused", tissue=str(bad))
+    with pytest.raises(ValueError, match="tissue file"):
+        LiveLoop(hf, spec)

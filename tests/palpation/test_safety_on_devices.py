@@ -148,6 +148,17 @@ def test_a_brief_stall_resumes_at_most_the_force_before(connect, kind):
     assert kinds[:3] == ["engaged", "watchdog", "resumed"]
 
 
+def _run_with_a_firmware_cut(connect, kind, path, cut_at: int, ticks: int):
+    """Run ``ticks`` ticks on ``kind`` with the firmware's keep-alive firing at read ``cut_at``;
+    returns the loop, its result and the force magnitudes the mechanism was commanded."""
+    device, hand = connect(kind, path)
+    hand.cut_at = cut_at
+    with device:
+        loop = _loop(device)
+        result = loop.run(SimulatedClock(1e-3), max_ticks=ticks)
+    return loop, result, np.linalg.norm(np.array(hand.forces), axis=1)
+
+
 @pytest.mark.parametrize("kind", ["diy", "hid"])
 def test_a_cut_by_the_firmware_watchdog_returns_only_by_the_engage_rule(connect, kind):
     """1 N contact; the firmware's own keep-alive watchdog cuts the motors (STATUS_WATCHDOG) while
@@ -157,12 +168,7 @@ def test_a_cut_by_the_firmware_watchdog_returns_only_by_the_engage_rule(connect,
     def path(k):
         return 0.001 if k < 5 else -0.00125
 
-    device, hand = connect(kind, path)
-    hand.cut_at = 300
-    with device:
-        loop = _loop(device)
-        result = loop.run(SimulatedClock(1e-3), max_ticks=600)
-    forces = np.linalg.norm(np.array(hand.forces), axis=1)
+    loop, result, forces = _run_with_a_firmware_cut(connect, kind, path, cut_at=300, ticks=600)
     assert forces[:290].max() == pytest.approx(1.0, abs=1e-5)
     assert result.fault == "" and result.device_cuts == 1 and result.watchdog_trips == 0
     after = forces[310:]
@@ -178,12 +184,7 @@ def test_after_a_firmware_cut_force_ramps_back_in_once_the_stylus_lifts(connect,
     def path(k):
         return 0.001 if k < 5 else (-0.00125 if k < 320 else (0.001 if k < 400 else -0.00125))
 
-    device, hand = connect(kind, path)
-    hand.cut_at = 300
-    with device:
-        loop = _loop(device)
-        result = loop.run(SimulatedClock(1e-3), max_ticks=700)
-    forces = np.linalg.norm(np.array(hand.forces), axis=1)
+    loop, result, forces = _run_with_a_firmware_cut(connect, kind, path, cut_at=300, ticks=700)
     assert result.device_cuts == 1
     assert np.all(forces[305:400] == 0.0)
     back = forces[400:]

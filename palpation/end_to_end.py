@@ -8,7 +8,9 @@ with the same seed and the same tip, so the simulated hand takes the same path.
 
 * The **estimate** is rendered by the default rendering, which uses the ``z_std_m`` the depth
   pipeline writes (each cell's 1σ, :mod:`depth.estimation.heightfield`): the locally
-  stationary Wiener filter of :func:`palpation.denoise.denoise_with_std`.
+  stationary, locally adaptive Wiener filter of :func:`palpation.denoise.denoise_with_std`,
+  the claim first capped at the noise floor of the estimate's own spectrum
+  (:func:`palpation.denoise.claim_scale`).
 * The **truth** says it is exact (``z_std_m`` = 0), so it is touched as it is.  Denoising it
   blind as well would smooth truth and estimate alike and flatter the score; that figure is
   reported beside the headline (``lateral_force_correlation_truth_rendered_blind``), not as it.

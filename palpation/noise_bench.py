@@ -374,7 +374,8 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     stem = args.report_name
     _plot(result["cases"], out / f"{stem}.png")
-    command = "palpate bench-noise " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "palpate bench-noise"
+    command = getattr(args, "command_line", None) or (
+        "palpate bench-noise " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "palpate bench-noise")
     write_report(out / f"{stem}.md", "Force quality against surface noise (palpate bench-noise)",
                  _markdown(result, bounds, stem), result, command=command)
     for c in result["cases"]:

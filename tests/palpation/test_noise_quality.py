@@ -142,3 +142,21 @@ def test_kalman_velocity_beats_the_low_pass_on_a_coarse_encoder():
         out = np.array([est.update(float(p), 0.0, 0.0)[0] for p in q])
         errors[name] = float(np.sqrt(np.mean((out[500:] - true_v[500:]) ** 2)))
     assert errors["kalman"] < 0.5 * errors["lowpass"]
+
+
+def test_a_claim_of_more_noise_than_the_spectrum_holds_is_capped():
+    """z_std_m is checked against the map's own spectrum: a consistent claim stands, an inflated
+    one (a clean map said to be 40 µm uncertain, as a depth estimate's lost relief makes it) is
+    scaled down, so the texture is not smoothed away for it."""
+    from palpation.denoise import claim_scale, denoise_with_std
+
+    clean = _clean(80e-6)
+    z0 = clean.z.astype(np.float64)
+    zn = add_noise(clean, "correlated", 25e-6, seed=7).z.astype(np.float64)
+    assert claim_scale(zn, np.full_like(zn, 25e-6)) > 0.8  # measured 0.93
+    assert claim_scale(z0, np.full_like(z0, 40e-6)) < 0.4  # measured 0.28
+    inflated = np.full_like(z0, 40e-6)
+    capped = denoise_with_std(z0, inflated, patch_cells=24)
+    taken = denoise_with_std(z0, inflated, patch_cells=24, check_claim=False)
+    rms = lambda z: float(np.sqrt(np.mean((z - z0) ** 2)))  # noqa: E731
+    assert rms(capped) < 0.6 * rms(taken)  # measured 6.1 against 14.6 µm

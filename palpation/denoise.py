@@ -33,6 +33,12 @@ a few bins (not radially averaged: skin's furrows run in two directions) minus t
 noise, of the heights and (the filter being linear and shift-invariant) of their slopes too,
 which is what the lateral force follows.  The map is mirrored to twice its size first so that
 the FFT's periodic boundary adds no edge artefacts.
+
+That global filter takes one signal spectrum for the whole map.  Given ``patch_cells``,
+:func:`denoise_wiener` and :func:`denoise_with_std` use the locally adaptive filter of
+:mod:`palpation.local_wiener` instead (the signal power estimated per patch of about 2 mm, the
+same noise model); :mod:`palpation.surface` does so by default (``--denoise global`` keeps the
+global one).
 """
 
 from __future__ import annotations

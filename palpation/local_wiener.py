@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["denoise_local", "patch_cells", "patch_stride", "coefficient_variance", "PATCH_MM", "HARD_THRESHOLD"]
+__all__ = ["denoise_local", "dct_basis", "patch_cells", "patch_stride", "coefficient_variance", "PATCH_MM", "HARD_THRESHOLD"]
 
 #: Side of a patch on the skin, mm (chosen on the tuning surface among 0.7-3.2 mm at 30, 80 and
 #: 100 µm grids: about 2 mm was best at every spacing; see ``assets/docs/force_quality.md``).
@@ -52,43 +52,54 @@ def patch_stride(n: int) -> int:
     return max(2, n // 8)
 
 
+def dct_basis(n: int) -> np.ndarray:
+    """The orthonormal DCT-II matrix ``D`` (n x n): ``D @ x`` is ``scipy.fft.dct(x, norm="ortho")``,
+    so a patch's 2-D DCT is ``D @ X @ D.T`` and its inverse ``D.T @ Y @ D`` (batched matrix
+    products: about 3x faster than pocketfft's short transforms on 8-64-cell patches)."""
+    from scipy import fft
+
+    return fft.dct(np.eye(n), norm="ortho", axis=0)
+
+
 def coefficient_variance(n: int, correlation_cells: float) -> np.ndarray:
     """Variance (unit-variance noise) of each 2-D DCT coefficient of an ``n`` x ``n`` patch
     of white noise through a Gaussian of ``correlation_cells`` (0: white, all ones)."""
-    from scipy import fft
-
     if correlation_cells <= 0:
         return np.ones((n, n))
-    basis = fft.dct(np.eye(n), norm="ortho", axis=0)
+    basis = dct_basis(n)
     d = np.arange(n)
     r = np.exp(-((d[:, None] - d[None, :]) ** 2) / (4.0 * correlation_cells ** 2))
     v = np.einsum("ki,ij,kj->k", basis, r, basis)
     return np.outer(v, v)
 
 
-def _pass(padded: np.ndarray, n: int, step: int, gain_of) -> np.ndarray:
+def _pass(padded: np.ndarray, n: int, step: int, gain_of, basis: np.ndarray) -> np.ndarray:
     """One sliding-window pass: each patch's DCT scaled by ``gain_of(coefficients, rows)``
     (returns the scaled coefficients and the weights), inverted and averaged back."""
     from numpy.lib.stride_tricks import sliding_window_view
-    from scipy import fft
 
     windows = sliding_window_view(padded, (n, n))[::step, ::step]
-    out = np.zeros(padded.shape)
-    weight = np.zeros(padded.shape)
+    height, width = padded.shape
+    out = np.zeros(height * width)
+    weight = np.zeros(height * width)
     rows, cols = windows.shape[:2]
+    # Flat index in the padded map of cell (i, j) of the patch at (row a, column b) of a chunk:
+    # (a * step + i) * width + b * step + j; the chunk's first row adds r0 * step * width.
+    a = np.arange(_CHUNK_ROWS)[:, None, None, None] * step
+    b = np.arange(cols)[None, :, None, None] * step
+    i = np.arange(n)[None, None, :, None]
+    j = np.arange(n)[None, None, None, :]
+    index = (a + i) * width + b + j
     for r0 in range(0, rows, _CHUNK_ROWS):
         chunk = windows[r0:r0 + _CHUNK_ROWS]
-        coeffs, w = gain_of(fft.dctn(chunk, axes=(2, 3), norm="ortho"), slice(r0, r0 + _CHUNK_ROWS))
-        blocks = fft.idctn(coeffs, axes=(2, 3), norm="ortho")
-        y0 = r0 * step
+        coeffs, w = gain_of(basis @ chunk @ basis.T, slice(r0, r0 + _CHUNK_ROWS))
+        blocks = basis.T @ coeffs @ basis
         h = chunk.shape[0]
-        for i in range(n):
-            ys = slice(y0 + i, y0 + i + h * step, step)
-            for j in range(n):
-                xs = slice(j, j + cols * step, step)
-                out[ys, xs] += blocks[:, :, i, j] * w
-                weight[ys, xs] += w
-    return out / np.maximum(weight, 1e-300)
+        at = (index[:h] + r0 * step * width).ravel()
+        w4 = np.broadcast_to(w[:, :, None, None], blocks.shape)
+        out += np.bincount(at, weights=(blocks * w4).ravel(), minlength=out.size)  # overlap-add
+        weight += np.bincount(at, weights=w4.ravel(), minlength=out.size)
+    return (out / np.maximum(weight, 1e-300)).reshape(height, width)
 
 
 def denoise_local(z: np.ndarray, std_m: float, correlation_cells: float, n: int) -> np.ndarray:
@@ -100,6 +111,7 @@ def denoise_local(z: np.ndarray, std_m: float, correlation_cells: float, n: int)
     if not std_m > 0 or n < 4:
         return z.copy()
     step = patch_stride(n)
+    basis = dct_basis(n)
     variance = coefficient_variance(n, correlation_cells) * std_m ** 2
     threshold = HARD_THRESHOLD * np.sqrt(variance)
     padded = np.pad(z, n, mode="reflect")
@@ -109,17 +121,16 @@ def denoise_local(z: np.ndarray, std_m: float, correlation_cells: float, n: int)
         keep[:, :, 0, 0] = True  # the patch's mean is not noise's to remove
         return coeffs * keep, 1.0 / np.maximum(keep.sum(axis=(2, 3)), 1)
 
-    pilot = _pass(padded, n, step, hard)
+    pilot = _pass(padded, n, step, hard, basis)
     from numpy.lib.stride_tricks import sliding_window_view
-    from scipy import fft
 
     pilot_windows = sliding_window_view(pilot, (n, n))[::step, ::step]
 
     def wiener(coeffs, rows):
-        b2 = fft.dctn(pilot_windows[rows], axes=(2, 3), norm="ortho") ** 2
+        b2 = (basis @ pilot_windows[rows] @ basis.T) ** 2
         gain = b2 / (b2 + variance)
         gain[:, :, 0, 0] = 1.0
         return coeffs * gain, 1.0 / np.maximum(np.sum(gain * gain, axis=(2, 3)), 1e-12)
 
-    out = _pass(padded, n, step, wiener)
+    out = _pass(padded, n, step, wiener, basis)
     return out[n:-n, n:-n]

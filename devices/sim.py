@@ -226,6 +226,12 @@ class HandParams:
             raise ValueError(f"simulated hand substeps must be an integer >= 1, got {self.substeps!r}")
 
 
+_new_state = object.__new__  # DeviceState without its generated __init__ (read(), once per tick)
+
+#: Ticks per block of precomputed tremor offsets (:meth:`SimulatedStylus._tremor_rows`): 1 s.
+_TREMOR_BLOCK = 1000
+
+
 class SimulatedStylus(HapticDevice):
     """A stylus in a simulated hand following a :class:`Stroke` (see the module docstring).
 
@@ -294,13 +300,35 @@ class SimulatedStylus(HapticDevice):
         self._out = list(self._qx)
         # _advance's constants, unpacked once per stroke rather than once per tick (the hand and
         # the profile are immutable): substeps, mass, mechanism damping, friction, hand spring
-        # and damper, press and lift limits, tremor amplitude per sinusoid, tremor on/off, then
-        # the tremor's three sinusoids per axis, (angular frequency, phase) each
+        # and damper, press and lift limits, tremor on/off
         hp = self.hand
         self._constants = (hp.substeps, hp.mass_kg, self._info.physical_damping_n_s_per_m, hp.friction_n,
                            hp.hand_stiffness_n_per_m, hp.hand_damping_n_s_per_m, -hp.force_n, hp.lift_force_n,
-                           hp.tremor_m / 3.0, hp.tremor_m > 0,
-                           *(value for axis in self._tremor for pair in axis for value in pair))
+                           hp.tremor_m > 0)
+        # the tremor's offsets per substep, computed for a block of ticks at a time (_tremor_rows)
+        self._tremor_block: list[list[float]] = []
+        self._tremor_first, self._tremor_dt = 0, 0.0
+
+    def _tremor_rows(self, starts_s: np.ndarray, dt: float, n: int) -> list[list[float]]:
+        """The tremor (x, y, z offsets, m) at every substep of ticks starting at ``starts_s`` (s).
+
+        Row ``i`` holds ``3 n`` floats: substep ``j``'s offsets at ``3 j``.  The substep times
+        are those :meth:`_advance` steps through (``t``, ``t + h``, ``(t + h) + h``, ... with
+        ``h = dt / n``) and each axis' offset is ``(sin(w1 t + p1) + sin(w2 t + p2) +
+        sin(w3 t + p3)) * tremor_m / 3`` in that order, so the values are the per-substep
+        ones bit for bit (NumPy's float64 sine agrees with ``math.sin``; the simulation tests'
+        trace digests check it), for a fraction of the per-tick cost of 9 ``n`` sines."""
+        h = dt / n
+        times = np.empty((starts_s.size, n))
+        current = np.asarray(starts_s, np.float64)
+        for j in range(n):
+            times[:, j] = current
+            current = current + h
+        amp = self.hand.tremor_m / 3.0
+        out = np.empty((starts_s.size, n, 3))
+        for axis, ((w1, p1), (w2, p2), (w3, p3)) in enumerate(self._tremor):
+            out[:, :, axis] = (np.sin(w1 * times + p1) + np.sin(w2 * times + p2) + np.sin(w3 * times + p3)) * amp
+        return out.reshape(starts_s.size, 3 * n).tolist()
 
     def _quantise_into(self, x: list[float], out: list[float]) -> None:
         res = self._info.encoder_resolution_m
@@ -330,7 +358,12 @@ class SimulatedStylus(HapticDevice):
         driver-style velocity estimate) at ``t_s``."""
         if not self._is_open:
             self._check_open()
-        return DeviceState(self.t_s, np.array(self._out), np.array(self._vel_est) if self.report_velocity else None, 0)
+        # the frozen dataclass's generated __init__ (four object.__setattr__ calls) costs more
+        # than the rest of read(); its fields are filled directly, the same object results
+        state = _new_state(DeviceState)
+        state.__dict__.update(t_s=self.t_s, position_m=np.array(self._out),
+                              velocity_m_s=np.array(self._vel_est) if self.report_velocity else None, buttons=0)
+        return state
 
     def zero(self) -> None:
         """Command zero force without advancing the simulation (an extra zero on exit or after
@@ -359,8 +392,7 @@ class SimulatedStylus(HapticDevice):
         floats: the hand's spring-damper towards the tremulous target, the held force, the
         mechanism's damping and smoothed Coulomb friction (per tick a few µs, no containers)."""
         hp = self.hand
-        n, m, b, fc, k, bh, press, lift, amp, tremor, \
-            wx1, px1, wx2, px2, wx3, px3, wy1, py1, wy2, py2, wy3, py3, wz1, pz1, wz2, pz2, wz3, pz3 = self._constants
+        n, m, b, fc, k, bh, press, lift, tremor = self._constants
         h = dt / n
         schedule = self.schedule
         knots, seg, last = schedule.knots, schedule._k, len(schedule.knots) - 2
@@ -370,12 +402,25 @@ class SimulatedStylus(HapticDevice):
         span = t1 - t0
         ex, ey, ez = tx1 - tx0, ty1 - ty0, tz1 - tz0
         tvx_seg, tvy_seg = (ex / span, ey / span) if span > 0.0 else (0.0, 0.0)
-        sin, sqrt = math.sin, math.sqrt
+        sqrt = math.sqrt
+        if tremor:  # the tremor's offsets of this tick's substeps, precomputed per block of ticks
+            ticks = self._ticks
+            i = ticks - self._tremor_first
+            block = self._tremor_block
+            if not (0 <= i < len(block)) or self._tremor_dt != dt or self.t_s != ticks * dt:
+                i = 0
+                if self.t_s == ticks * dt:
+                    block = self._tremor_rows(np.arange(ticks, ticks + _TREMOR_BLOCK) * dt, dt, n)
+                    self._tremor_block, self._tremor_first, self._tremor_dt = block, ticks, dt
+                else:  # a tick of another period: this tick's row on its own
+                    block = self._tremor_rows(np.array([self.t_s]), dt, n)
+            trem = block[i]
         x, v = self._x, self._v
         x0, x1, x2 = x
         v0, v1, v2 = v
         fx, fy, fz = self._f
         t = self.t_s
+        j = 0
         for _ in range(n):
             # the hand: a spring-damper towards the target plus tremor; vertically a press
             # of at most force_n (a force-controlled hand), lifting with at most lift_force_n.
@@ -395,9 +440,10 @@ class SimulatedStylus(HapticDevice):
                 f = (t - t0) / span if t > t0 else 0.0
                 tx, ty, tz, tvx, tvy = tx0 + ex * f, ty0 + ey * f, tz0 + ez * f, tvx_seg, tvy_seg
             if tremor:
-                tx += (sin(wx1 * t + px1) + sin(wx2 * t + px2) + sin(wx3 * t + px3)) * amp
-                ty += (sin(wy1 * t + py1) + sin(wy2 * t + py2) + sin(wy3 * t + py3)) * amp
-                tz += (sin(wz1 * t + pz1) + sin(wz2 * t + pz2) + sin(wz3 * t + pz3)) * amp
+                tx += trem[j]
+                ty += trem[j + 1]
+                tz += trem[j + 2]
+                j += 3
             hx = k * (tx - x0) + bh * (tvx - v0)
             hy = k * (ty - x1) + bh * (tvy - v1)
             hz = k * (tz - x2)

@@ -394,17 +394,22 @@ def decode_lenslet(raw: np.ndarray, white: np.ndarray, bayer: str = "BGGR", blac
     map_y = np.repeat(np.arange(n_i, dtype=np.float32)[:, None], n_q, axis=1)
     views = np.empty((keep, keep, n_i, n_q, 3), np.float32)
     validity = np.empty((keep, keep, n_i, n_q), np.float32)
-    for u in range(keep):
-        for v in range(keep):
-            views[u, v] = cv2.remap(hex_views[u, v], map_x, map_y, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
-            validity[u, v] = cv2.remap(hex_weight[u, v], map_x, map_y, cv2.INTER_LINEAR,
-                                       borderMode=cv2.BORDER_REPLICATE)
-    del hex_views, hex_weight
     ss, tt = np.meshgrid(kept, kept, indexing="ij")
     disc = np.clip(0.5 * pitch - step * np.hypot(ss, tt) + 0.5, 0.0, 1.0).astype(np.float32)
-    validity *= disc[:, :, None, None]
-    np.clip(views, 0.0, 1.0, out=views)
-    np.clip(validity, 0.0, 1.0, out=validity)
+
+    def resample_row(u: int) -> None:
+        # one row of views per task, clipped while its planes are in the cache (the views are
+        # in [0, 1] after this: LightField's check then neither clips nor copies them again)
+        for v in range(keep):
+            view, valid = views[u, v], validity[u, v]
+            cv2.remap(hex_views[u, v], map_x, map_y, cv2.INTER_CUBIC, dst=view, borderMode=cv2.BORDER_REPLICATE)
+            cv2.remap(hex_weight[u, v], map_x, map_y, cv2.INTER_LINEAR, dst=valid, borderMode=cv2.BORDER_REPLICATE)
+            valid *= disc[u, v]
+            np.clip(view, 0.0, 1.0, out=view)
+            np.clip(valid, 0.0, 1.0, out=valid)
+
+    run_strips(resample_row, range(keep))  # rows of views are disjoint: the same bits on any thread count
+    del hex_views, hex_weight
     meta = dict(metadata or {})
     meta["decode"] = {
         "grid": grid.to_json(), "pitch_px": pitch, "rotation_rad": grid.rotation_rad,

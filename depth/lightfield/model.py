@@ -20,6 +20,7 @@ neighbouring views' centres of projection, m), ``focal_length_m``, ``focus_dista
 from __future__ import annotations
 
 import io
+import math
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -54,15 +55,18 @@ def to_unit_float(array: np.ndarray, what: str = "views") -> np.ndarray:
         return array.astype(np.float32) / np.float32(65535.0)
     if np.issubdtype(array.dtype, np.floating):
         out = array.astype(np.float32, copy=False)
-        if not np.all(np.isfinite(out)):
+        # min and max propagate NaN and reach ±inf, so two reductions also check finiteness
+        lo, hi = (float(out.min()), float(out.max())) if out.size else (0.0, 0.0)
+        if not (math.isfinite(lo) and math.isfinite(hi)):
             bad = int(np.count_nonzero(~np.isfinite(out)))
             raise LightFieldError(f"{what} contain {bad} NaN or infinite values")
-        lo, hi = (float(out.min()), float(out.max())) if out.size else (0.0, 0.0)
         if lo < -1e-3 or hi > 1.0 + 1e-3:
             raise LightFieldError(
                 f"{what} are floats in [{lo:.4g}, {hi:.4g}]; expected [0, 1] (divide by the white level)"
             )
-        return np.clip(out, 0.0, 1.0)
+        if lo < 0.0 or hi > 1.0:
+            return np.clip(out, 0.0, 1.0)
+        return out  # already in [0, 1]: no copy (float32 input is kept, not duplicated)
     raise LightFieldError(f"{what} must be uint8, uint16 or float, got dtype {array.dtype}")
 
 
@@ -123,7 +127,8 @@ class LightField:
             valid = np.asarray(self.validity, dtype=np.float32)
             if valid.shape != (u, v, h, w):
                 raise LightFieldError(f"validity must have shape {(u, v, h, w)}, got {valid.shape}")
-            if not np.all(np.isfinite(valid)) or valid.min() < 0 or valid.max() > 1:
+            lo, hi = (float(valid.min()), float(valid.max())) if valid.size else (0.0, 0.0)
+            if not (math.isfinite(lo) and math.isfinite(hi)) or lo < 0 or hi > 1:  # NaN propagates
                 raise LightFieldError("validity weights must be finite and in [0, 1]")
             self.validity = valid
 

@@ -63,3 +63,19 @@ def test_bad_validity_weights_are_refused():
         LightField(views, validity=bad)
     with pytest.raises(LightFieldError, match="validity"):
         LightField(views, validity=np.full((3, 3, 8, 8), 2.0))
+
+
+def test_float_views_in_range_are_kept_and_small_excursions_clipped(rng):
+    """In-range float32 views are taken as they are (no clip, no copy: the decoder's output);
+    excursions within 1e-3 are still clipped, and infinities are refused like NaN."""
+    views = rng.random((3, 3, 8, 8, 3), dtype=np.float32)
+    lf = LightField(views)
+    assert lf.views is views
+    near = views.copy()
+    near[0, 0, 0, 0, 0], near[1, 1, 1, 1, 1] = -5e-4, 1.0 + 5e-4
+    clipped = LightField(near).views
+    assert clipped is not near and clipped.min() == 0.0 and clipped.max() == 1.0
+    np.testing.assert_array_equal(clipped[2], views[2])
+    near[0, 0, 0, 0, 0] = np.inf
+    with pytest.raises(LightFieldError, match="NaN or infinite"):
+        LightField(near)

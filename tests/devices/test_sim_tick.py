@@ -55,3 +55,24 @@ def test_tick_equals_the_reference_model_bit_for_bit(kind):
         assert stylus._x == x and stylus._v == v, f"tick {ticks}"
     assert ticks > 1000
     assert stylus.last_force_n.tolist() == force.tolist()
+
+
+@pytest.mark.parametrize("block", [1, 7])
+def test_tremor_blocks_and_odd_periods_keep_the_reference_bits(monkeypatch, block):
+    """The tremor is precomputed per block of ticks: any block length, and a tick of another
+    period in between (its row computed on its own), give the per-substep sines bit for bit."""
+    import devices.sim as sim
+
+    monkeypatch.setattr(sim, "_TREMOR_BLOCK", block)
+    stylus = open_sim("raster", lines=2, seed=5)
+    stylus.open()
+    reference = open_sim("raster", lines=2, seed=5)
+    x, v = list(stylus._x), list(stylus._v)
+    rng = np.random.default_rng(1)
+    for tick in range(60):
+        dt = stylus.period_s * (0.5 if tick in (20, 21, 40) else 1.0)
+        force = (rng.normal(size=3) * 0.3).tolist()
+        _reference_advance(reference, x, v, force, stylus.t_s, dt)
+        stylus._f = tuple(force)
+        stylus._advance(dt)
+        assert stylus._x == x and stylus._v == v, f"tick {tick}"

@@ -42,6 +42,7 @@ from depth.estimation.cost_batched import (BATCHED_SHIFTS, COMPUTE_CHOICES, Comp
                                            build_cost_volumes_batched, plan_batches, resolve_device)
 from depth.estimation.heightfield import Heightfield
 from depth.lightfield.model import LightField
+from depth.lightfield.strips import run_strips
 from depth.illumination.normalise import METHODS as NORMALISE_METHODS
 from depth.illumination.normalise import normalise_lightfield, normalise_views
 from depth.estimation.optimize import (confident_labels, eq12_energy, filter_cost_volume, graph_cut, subpixel_refine,
@@ -51,7 +52,7 @@ from depth.estimation.coarse import coarse_sweep
 from depth.estimation.photometric import (FLAT_FIELD_MODES, SATURATION_LEVEL, bad_views, flat_field, noise_sigma,
                                          sample_weights, saturation_weights, view_noise_weights)
 from depth.estimation.uncertainty import disparity_std, load_calibration
-from depth.synthetic.camera import LYTRO_SPACING_M, lytro_depth_per_disparity_m
+from depth.lightfield.lytro_optics import LYTRO_SPACING_M, lytro_depth_per_disparity_m
 
 __all__ = ["DepthConfig", "DepthError", "DepthWarning", "estimate", "estimated_peak_bytes", "PRESETS", "preset",
            "disparity_range", "label_count",
@@ -62,7 +63,7 @@ __all__ = ["DepthConfig", "DepthError", "DepthWarning", "estimate", "estimated_p
 #: Disparity range (px) for Lytro-class light fields without metadata (Jeon et al.: about ±1 px).
 DEFAULT_DISPARITY_RANGE = (-1.0, 1.0)
 #: Object-side pixel size assumed when the metadata has none (m): a first-generation Lytro at
-#: macro distance over a finger, the camera model of :mod:`depth.synthetic.camera`.
+#: macro distance over a finger (:mod:`depth.lightfield.lytro_optics`).
 DEFAULT_SPACING_M = LYTRO_SPACING_M
 #: Number of disparity labels (the paper's "d = 25").
 DEFAULT_N_LABELS = 25
@@ -206,8 +207,9 @@ class DepthConfig:
             raise DepthError(f"DepthConfig.cost_backend must be 'torch' or 'opencv', got {self.cost_backend!r}")
         if not self.cost_batch_bytes >= 16 * 1024**2:
             raise DepthError(f"DepthConfig.cost_batch_bytes must be at least 16 MiB, got {self.cost_batch_bytes!r}")
-        if self.shift_method not in ("auto", "phase", "cubic", "linear"):
-            raise DepthError(f"DepthConfig.shift_method must be auto, phase, cubic or linear, got {self.shift_method!r}")
+        if self.shift_method not in ("auto", "phase", "sinc", "cubic", "linear"):
+            raise DepthError(f"DepthConfig.shift_method must be auto, phase, sinc, cubic or linear, "
+                             f"got {self.shift_method!r}")
         for name in ("spacing_m", "depth_per_disparity_m"):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value > 0):
@@ -592,10 +594,13 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
 
     def values():
         out = np.empty((u_n, v_n, h, w), np.float32)
-        for a in range(u_n):
+
+        def row(a: int) -> None:
             for b in range(v_n):
                 out[a, b] = value_channel(views[a, b], config.bilateral_diameter,
                                           config.bilateral_sigma_colour, config.bilateral_sigma_space)
+
+        run_strips(row, range(u_n), _threads(config))  # OpenCV releases the GIL: rows of views on every core
         return out
 
     need_mu2 = config.cost == "mu"

@@ -25,7 +25,12 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from depth.lightfield.strips import run_strips
+
 __all__ = ["CoarseSweep", "coarse_sweep", "log_grey"]
+
+#: Labels per task of the sweep's threads (any size gives the same result).
+_LABEL_BLOCK = 8
 
 
 @dataclass(frozen=True)
@@ -83,18 +88,24 @@ def coarse_sweep(views: np.ndarray, offsets: list[tuple[int, int]], search_px: t
     labels = np.arange(search_px[0], search_px[1] + 1e-9, step_px)
     cost = np.zeros((labels.size,) + ref_gx.shape, np.float32)
     total = np.zeros_like(cost) if weights is not None else None
-    for du, dv in chosen:
-        lg = small(log_grey(views[uc + du, vc + dv]))
-        wv = small(weights[uc + du, vc + dv]) if weights is not None else None
-        for k, d in enumerate(labels):
-            ds = d / scale  # in coarse px
-            gx, gy = _grad(_shift(lg, -ds * du, -ds * dv))
-            term = cv2.add(cv2.absdiff(gx, ref_gx), cv2.absdiff(gy, ref_gy))
-            if wv is not None:
-                wk = _shift(wv, -ds * du, -ds * dv) * ref_w
-                term *= wk
-                total[k] += wk
-            cost[k] += term
+    small_views = [(du, dv, small(log_grey(views[uc + du, vc + dv])),
+                    small(weights[uc + du, vc + dv]) if weights is not None else None) for du, dv in chosen]
+
+    def sweep(k0: int) -> None:
+        # a block of labels, each summed over the views in the same order: the same bits on any
+        # number of threads (OpenCV releases the GIL, so the blocks run on every core)
+        for k in range(k0, min(k0 + _LABEL_BLOCK, labels.size)):
+            ds = labels[k] / scale  # in coarse px
+            for du, dv, lg, wv in small_views:
+                gx, gy = _grad(_shift(lg, -ds * du, -ds * dv))
+                term = cv2.add(cv2.absdiff(gx, ref_gx), cv2.absdiff(gy, ref_gy))
+                if wv is not None:
+                    wk = _shift(wv, -ds * du, -ds * dv) * ref_w
+                    term *= wk
+                    total[k] += wk
+                cost[k] += term
+
+    run_strips(sweep, range(0, labels.size, _LABEL_BLOCK))
     if total is not None:
         cost /= np.maximum(total, 1e-6)
     k = 2 * (window // 2) + 1

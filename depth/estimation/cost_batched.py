@@ -21,10 +21,14 @@ memory budget (:func:`plan_batches`, estimated before anything is allocated).  A
 or per-pixel weight enters at :meth:`_Context.fixed_weights` (fixed in the centre's frame) or
 :meth:`_Context.pair_costs` (moving with the label) as one more tensor broadcast over the block.
 
-Two shifts are batched: Eq. 5's phase shift (step 2) and OpenCV's bicubic translation
-(``shift_method="cubic"``, :meth:`_Context.shifted_cubic`: a translation is one pair of 4-tap
-filters per shift, Keys' kernel at the exact coordinate as OpenCV 5 interpolates); ``"linear"`` stays
-with OpenCV (:mod:`depth.estimation.cost`).  ``tests/depth/test_cost_batched.py`` checks that both paths
+Three shifts are batched: Eq. 5's phase shift (step 2), and two separable kernels
+(:meth:`_Context.shifted_separable`: a translation is one pair of 1-D filters per shift, the
+integer part by slicing): ``"sinc"``, the 8-tap Lanczos kernel of
+:class:`depth.estimation.shift.SeparableShifter` (Eq. 5's band-limited shift approximated at a
+fraction of an inverse FFT's cost), and ``"cubic"``, OpenCV's bicubic translation (Keys' kernel
+at the exact coordinate as OpenCV 5 interpolates).  On the CPU the separable shifts run in
+``cv2.sepFilter2D`` (all channels of a view in one call), on a GPU as torch slices and sums;
+``"linear"`` stays with OpenCV (:mod:`depth.estimation.cost`).  ``tests/depth/test_cost_batched.py`` checks that both paths
 give the same costs (float32 tolerance) and the same labels.
 """
 
@@ -40,14 +44,14 @@ from typing import Callable, Iterable
 import numpy as np
 
 from depth.estimation.cost import direction_weight, window_mean
-from depth.estimation.shift import padded_shape
+from depth.estimation.shift import _TAPS, SeparableShifter, padded_shape
 
 __all__ = ["BATCHED_SHIFTS", "COMPUTE_CHOICES", "ComputeError", "resolve_device", "BatchPlan", "plan_batches",
            "batched_cost_bytes", "accumulator_count", "build_cost_volumes_batched", "CUDA_INSTALL_HINT"]
 
 COMPUTE_CHOICES = ("auto", "cpu", "cuda")
 #: Shift methods the batched cost stage implements (:func:`build_cost_volumes_batched`).
-BATCHED_SHIFTS = ("phase", "cubic")
+BATCHED_SHIFTS = ("phase", "sinc", "cubic")
 #: How to get a CUDA build of torch (also in assets/docs/performance.md).
 CUDA_INSTALL_HINT = ("install a CUDA build of torch, e.g. `pip install torch --index-url "
                      "https://download.pytorch.org/whl/cu126`")
@@ -146,21 +150,6 @@ def plan_batches(n_labels: int, height: int, width: int, channels: int, max_shif
     return BatchPlan(views, labels, (hp, wp), channels, need(views, labels))
 
 
-def _cubic_taps(shift_px: float) -> tuple[int, tuple[float, float, float, float]]:
-    """Integer offset and the four bicubic weights of a shift, as ``cv2.warpAffine`` uses them.
-
-    OpenCV 5 interpolates at the exact (floating-point) coordinate with Keys' kernel
-    (A = -0.75, ``interpolateCubic``); measured: its output moves with shifts of 1e-6 px, and
-    agrees with an exact Keys interpolation to 2e-7.  The sample of output pixel ``x`` is
-    ``sum_j w_j I[x + offset - 1 + j]``."""
-    offset = math.floor(shift_px)
-    x, a = shift_px - offset, -0.75
-    c0 = ((a * (x + 1) - 5 * a) * (x + 1) + 8 * a) * (x + 1) - 4 * a
-    c1 = ((a + 2) * x - (a + 3)) * x * x + 1
-    c2 = ((a + 2) * (1 - x) - (a + 3)) * (1 - x) * (1 - x) + 1
-    return offset, (c0, c1, c2, 1.0 - c0 - c1 - c2)
-
-
 def accumulator_count(with_mu2: bool, weighted: bool, split: bool) -> int:
     """(L, H, W) float32 sums one worker holds: C_μ1 and the weights per half, C_μ2 once."""
     return (1 + int(weighted)) * (2 if split else 1) + int(with_mu2)
@@ -187,7 +176,10 @@ class _Context:
         self.sample_weights_np = sample_weights
         self.view_weights = view_weights or {}
         self.shift_method = shift_method
-        self.margin = int(math.ceil(abs(max_shift))) + 3  # the cubic kernel's reach beyond the shift
+        self.separable = shift_method in _TAPS
+        self.max_shift = float(abs(max_shift))
+        reach = _TAPS[shift_method][1] if self.separable else 2
+        self.margin = int(math.ceil(abs(max_shift))) + reach + 1  # the separable kernel's reach beyond the shift
         self.disparities_np = np.asarray(disparities, np.float64)
         hp, wp, top, left = padded_shape(h, w, max_shift)
         self.padded = (hp, wp)
@@ -219,8 +211,9 @@ class _Context:
 
     def prepare(self, block: list[tuple[int, int]]):
         """A block of views ready to be shifted: the rfft2 of the padded channels (R, G, B, 3 V,
-        validity), (B, C, hp, wp // 2 + 1) complex64, for the phase shift; the channels padded
-        by reflection (BORDER_REFLECT_101), (B, C, H + 2m, W + 2m), for the cubic one."""
+        validity), (B, C, hp, wp // 2 + 1) complex64, for the phase shift; for the separable
+        ones a :class:`SeparableShifter` per view on the CPU, the channels padded by reflection
+        (BORDER_REFLECT_101), (B, C, H + 2m, W + 2m), on a GPU."""
         torch = self.torch
         planes = []
         for du, dv in block:
@@ -231,44 +224,57 @@ class _Context:
             if self.has_validity:
                 chans.append(self.validity_np[u, v])
             planes.append(np.stack(chans))
+        if self.separable and self.device == "cpu":  # padded once per view, shifted by OpenCV
+            return [SeparableShifter(p, self.shift_method, self.max_shift) for p in planes]
         stack = self._tensor(np.stack(planes))
-        if self.shift_method == "cubic":
+        if self.separable:
             m = self.margin
             return torch.nn.functional.pad(stack, (m, m, m, m), mode="reflect")
         padded = torch.nn.functional.pad(stack, self.pad, mode="reflect")
         return torch.fft.rfft2(padded)
 
-    def shifted_cubic(self, padded, block: list[tuple[int, int]], labels: slice):
-        """Shifted planes (B, Lb, C, H, W) by OpenCV's bicubic translation (``interp_shift``,
-        ``cv2.warpAffine`` with ``INTER_CUBIC``, reflected borders): a translation moves every
-        pixel by the same amount, so the 4x4 kernel is one pair of 4-tap filters per shift
-        (:func:`_cubic_taps`)."""
+    def shifted_separable(self, prepared, block: list[tuple[int, int]], labels: slice):
+        """Shifted planes (B, Lb, C, H, W) by a separable kernel (``"sinc"`` or ``"cubic"``,
+        :data:`depth.estimation.shift._TAPS`), view s sampled at ``l - d (du, dv)``.
+
+        On the CPU each view's :class:`SeparableShifter` filters all its channels in one OpenCV
+        call (a block of one pair is a view of OpenCV's output, no copy); on a GPU the integer
+        part is a slice and the fractional part a sum of shifted slices per axis."""
+        torch = self.torch
+        taps = _TAPS[self.shift_method][0]
         h, w, m = self.h, self.w, self.margin
         out = []
         for b, (du, dv) in enumerate(block):
-            src = padded[b]
             per_label = []
             for d in self.disparities_np[labels]:
-                (iy, cy), (ix, cx) = _cubic_taps(-d * du), _cubic_taps(-d * dv)
-                r0, c0 = m + iy - 1, m + ix - 1
-                rows = src[:, r0:r0 + h + 3]
-                tmp = rows[..., c0:c0 + w] * cx[0]
-                for j in (1, 2, 3):
-                    tmp.add_(rows[..., c0 + j:c0 + j + w], alpha=cx[j])
-                plane = tmp[:, 0:h] * cy[0]
-                for i in (1, 2, 3):
-                    plane.add_(tmp[:, i:i + h], alpha=cy[i])
+                if self.device == "cpu":
+                    per_label.append(torch.from_numpy(prepared[b].shift_planes(-d * du, -d * dv)))
+                    continue
+                src = prepared[b]
+                (fy, ky), (fx, kx) = taps(-d * du), taps(-d * dv)
+                r0, c0, n = m + fy, m + fx, len(ky)
+                rows = src[:, r0:r0 + h + n - 1]
+                tmp = rows[..., c0:c0 + w] * float(kx[0])
+                for j in range(1, n):
+                    tmp.add_(rows[..., c0 + j:c0 + j + w], alpha=float(kx[j]))
+                plane = tmp[:, 0:h] * float(ky[0])
+                for i in range(1, n):
+                    plane.add_(tmp[:, i:i + h], alpha=float(ky[i]))
                 per_label.append(plane)
-            out.append(self.torch.stack(per_label))
-        return self.torch.stack(out)
+            out.append(per_label)
+        if len(out) == 1 and len(out[0]) == 1:
+            return out[0][0][None, None]
+        return torch.stack([torch.stack(per_label) for per_label in out])
 
     def fixed_weights(self, block: list[tuple[int, int]]):
         """Per-view weights of a block that do not move with the label, (B, 1, H, W), or (for
-        unweighted costs) the view weights as (B, 1, 1, 1): the centre's validity, the sample
-        weights (centre frame) and the view weight."""
+        unweighted costs) the view weights as (B, 1, 1, 1), None when all are 1: the centre's
+        validity, the sample weights (centre frame) and the view weight."""
         if not self.weighted:
-            return self.torch.tensor([float(self.view_weights.get(o, 1.0)) for o in block],
-                                     device=self.device).view(-1, 1, 1, 1)
+            factors = [float(self.view_weights.get(o, 1.0)) for o in block]
+            if all(f == 1.0 for f in factors):
+                return None  # nothing to multiply by
+            return self.torch.tensor(factors, device=self.device).view(-1, 1, 1, 1)
         maps = []
         for du, dv in block:
             fixed = self.ref_w_np
@@ -331,10 +337,12 @@ class _Context:
         diff3 = planes[:, :, :3] - self.ref[:3]  # I_s(l + Δl) - I_c(l), RGB
         grads_in = torch.empty((2 if self.with_mu2 else 1, b, lb, self.h, self.w), dtype=self.f32,
                                device=diff3.device)
-        torch.sum(diff3, dim=2, out=grads_in[0])  # 3 x grey difference
+        # sums over the three channels as two adds (a reduction over a dim of 3 is slower)
+        torch.add(diff3[:, :, 0], diff3[:, :, 1], out=grads_in[0]).add_(diff3[:, :, 2])  # 3 x grey difference
         if self.with_mu2:
             torch.sub(planes[:, :, 3], self.ref[3], out=grads_in[1])  # 3 x V difference
-        cost1 = diff3.abs_().sum(dim=2)  # Eq. 7 x 3 (after the grey sum: abs_ is in place)
+        diff3.abs_()  # Eq. 7 x 3 (after the grey sum: abs_ is in place)
+        cost1 = torch.add(diff3[:, :, 0], diff3[:, :, 1]).add_(diff3[:, :, 2])
         del diff3
         cost1.clamp_(max=3.0 * self.tau1).mul_(self.coef["sad"])
         grads = self._grad_terms(grads_in, lam)
@@ -346,7 +354,7 @@ class _Context:
         weight = None
         if self.weighted:
             weight = planes[:, :, -1].clamp(0.0, 1.0).mul_(fixed) if self.has_validity else fixed.expand(b, lb, -1, -1)
-        if weight is not None or not self.weighted:
+        if weight is not None or (not self.weighted and fixed is not None):
             factor = weight if weight is not None else fixed  # view weights of unweighted costs
             cost1.mul_(factor)
             if cost2 is not None:
@@ -389,7 +397,7 @@ def _accumulate_block(ctx: _Context, block: list[tuple[int, int]], half: int, n_
     lam = torch.tensor([direction_weight(a, b) for a, b in block], device=ctx.device).view(-1, 1, 1, 1)
     for k0 in range(0, n_labels, labels_per_block):
         labels = slice(k0, min(k0 + labels_per_block, n_labels))
-        planes = (ctx.shifted_cubic(prepared, block, labels) if ctx.shift_method == "cubic"
+        planes = (ctx.shifted_separable(prepared, block, labels) if ctx.separable
                   else ctx.shifted(prepared, du, dv, labels))
         cost1, cost2, weight = ctx.pair_costs(planes, lam, fixed)
         del planes
@@ -460,11 +468,14 @@ def build_cost_volumes_batched(
     halves = [offsets[0::2], offsets[1::2]] if split else [offsets]
     vb, lb = plan.views_per_block, plan.labels_per_block
     blocks = [(half, part[i:i + vb]) for half, part in enumerate(halves) for i in range(0, len(part), vb)]
-    previous_threads = torch.get_num_threads()
+    import cv2
+
+    previous_threads, previous_cv_threads = torch.get_num_threads(), cv2.getNumThreads()
     if device == "cpu":
-        # one torch thread per worker: the workers' ops release the GIL and run side by side
-        # (torch's own OpenMP threads on cache-sized blocks were 2-5x slower on a loaded machine)
+        # one torch (and OpenCV) thread per worker: the workers' ops release the GIL and run side
+        # by side (torch's own OpenMP threads on cache-sized blocks were 2-5x slower on a loaded machine)
         torch.set_num_threads(1)
+        cv2.setNumThreads(1)
     done = [0]
     lock = threading.Lock()
     try:
@@ -514,6 +525,7 @@ def build_cost_volumes_batched(
             blind = as_np(unseen.all(dim=0)) if w_sum is not None else None
     finally:
         torch.set_num_threads(previous_threads)
+        cv2.setNumThreads(previous_cv_threads)
     if blind is not None:
         fill_blind_pixels(out, blind, tau1)
     for vol in out:

@@ -13,6 +13,14 @@ brings it into register with the centre view, which is the ``Δl = d κ (s_c - s
   each.
 * :func:`interp_shift` - the faster option: OpenCV's ``warpAffine`` with a pure translation,
   bilinear or bicubic, reflected borders.
+* :class:`SeparableShifter` / :func:`sinc_shift` - a translation moves every pixel by the same
+  amount, so an interpolating kernel is one pair of 1-D filters per shift: the integer part of
+  the shift by slicing, the fractional part by a short separable kernel, all channels of an
+  image in one ``cv2.sepFilter2D`` call.  Two kernels: ``"sinc"``, an 8-tap Lanczos
+  (windowed-sinc, a = 4) approximation of Eq. 5's band-limited shift at a small fraction of
+  an inverse FFT's cost (on texture band-limited to a quarter of the sampling rate it is as
+  close to the exact shift as the padded phase shift; ``tests/depth/test_shift.py``), and ``"cubic"``, Keys' bicubic kernel (A = -0.75) at the exact
+  coordinate as ``cv2.warpAffine`` uses it.
 
 ``depth.bench.accuracy`` / the tests measure how far apart the two are and what each costs.
 """
@@ -25,9 +33,12 @@ import cv2
 import numpy as np
 import scipy.fft
 
-__all__ = ["PhaseShifter", "padded_shape", "phase_shift", "interp_shift", "SHIFT_METHODS", "make_shifter"]
+__all__ = ["PhaseShifter", "padded_shape", "phase_shift", "interp_shift", "SHIFT_METHODS", "make_shifter",
+           "SeparableShifter", "sinc_shift", "sinc_taps", "cubic_taps", "SINC_HALF_WIDTH"]
 
-SHIFT_METHODS = ("phase", "cubic", "linear")
+SHIFT_METHODS = ("phase", "sinc", "cubic", "linear")
+#: Half-width ``a`` of the Lanczos kernel of the ``"sinc"`` shift (2a taps).
+SINC_HALF_WIDTH = 4
 
 
 def _as_stack(image: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -141,6 +152,109 @@ def interp_shift(image: np.ndarray, dy: float, dx: float, order: str = "cubic") 
     return out.reshape(image.shape)
 
 
+def sinc_taps(shift_px: float, half_width: int = SINC_HALF_WIDTH) -> tuple[int, np.ndarray]:
+    """First offset and the ``2 a`` Lanczos weights of a shift: ``I(x + shift)`` is
+    ``sum_j w_j I[x + first + j]``.
+
+    ``w_j ∝ sinc(j' - f) sinc((j' - f) / a)`` for ``j' = j + 1 - a``, ``f`` the fractional
+    part of the shift, normalised to sum 1 (a constant image stays constant); an integer
+    shift is the plain sample (all other weights vanish)."""
+    base = math.floor(shift_px)
+    frac = shift_px - base
+    x = np.arange(1 - half_width, half_width + 1, dtype=np.float64) - frac
+    weights = np.sinc(x) * np.sinc(x / half_width)
+    return base + 1 - half_width, (weights / weights.sum()).astype(np.float32)
+
+
+def cubic_taps(shift_px: float) -> tuple[int, np.ndarray]:
+    """First offset and the four bicubic weights of a shift, as ``cv2.warpAffine`` uses them.
+
+    OpenCV 5 interpolates at the exact (floating-point) coordinate with Keys' kernel
+    (A = -0.75, ``interpolateCubic``); measured: its output moves with shifts of 1e-6 px, and
+    agrees with an exact Keys interpolation to 2e-7.  ``I(x + shift)`` is
+    ``sum_j w_j I[x + first + j]``."""
+    offset = math.floor(shift_px)
+    x, a = shift_px - offset, -0.75
+    c0 = ((a * (x + 1) - 5 * a) * (x + 1) + 8 * a) * (x + 1) - 4 * a
+    c1 = ((a + 2) * x - (a + 3)) * x * x + 1
+    c2 = ((a + 2) * (1 - x) - (a + 3)) * (1 - x) * (1 - x) + 1
+    return offset - 1, np.array([c0, c1, c2, 1.0 - c0 - c1 - c2], np.float32)
+
+
+#: Taps functions and their (left, right) reach in pixels beyond the shift's integer part.
+_TAPS = {"sinc": (sinc_taps, SINC_HALF_WIDTH), "cubic": (cubic_taps, 2)}
+
+
+class SeparableShifter:
+    """Shift the channels of an image by many translations with a separable kernel.
+
+    The planes are padded by reflection once (``BORDER_REFLECT_101``, as the phase shift's
+    padding) and stacked into one tall image; each shift slices its integer part and filters
+    the whole stack with one ``cv2.sepFilter2D`` call (the rows of neighbouring planes are
+    never reached: the margin exceeds the kernel's reach).
+
+    Parameters
+    ----------
+    planes : ndarray (C, H, W)
+        Channel planes (converted to float32).
+    method : {"sinc", "cubic"}
+        The kernel (module docstring).
+    max_shift_px : float
+        Largest ``|dy|`` or ``|dx|`` that will be asked for.
+    """
+
+    def __init__(self, planes: np.ndarray, method: str = "sinc", max_shift_px: float = 4.0) -> None:
+        if method not in _TAPS:
+            raise ValueError(f"separable shift method must be one of {tuple(_TAPS)}, got {method!r}")
+        planes = np.asarray(planes, np.float32)
+        if planes.ndim != 3:
+            raise ValueError(f"planes must be (C, H, W), got shape {planes.shape}")
+        self._taps, reach = _TAPS[method]
+        c, h, w = planes.shape
+        self.shape = (c, h, w)
+        self._margin = m = int(math.ceil(abs(max_shift_px))) + reach + 1
+        self._tall = np.concatenate([cv2.copyMakeBorder(p, m, m, m, m, cv2.BORDER_REFLECT_101) for p in planes])
+        self._pitch = h + 2 * m  # rows per plane in the tall image
+        self._width = 2 * reach  # taps per axis
+
+    def shift_planes(self, dy: float, dx: float) -> np.ndarray:
+        """``I(y + dy, x + dx)`` as channel planes (C, H, W), float32 (a strided view)."""
+        c, h, w = self.shape
+        fy, ky = self._taps(dy)
+        fx, kx = self._taps(dx)
+        r0, c0 = self._margin + fy, self._margin + fx
+        sub = self._tall[r0:(c - 1) * self._pitch + r0 + h + self._width - 1, c0:c0 + w + self._width - 1]
+        out = cv2.sepFilter2D(sub, cv2.CV_32F, kx, ky, anchor=(0, 0), borderType=cv2.BORDER_CONSTANT)
+        row = out.strides[0]
+        return np.lib.stride_tricks.as_strided(out, (c, h, w), (self._pitch * row, row, out.strides[1]))
+
+    def shift(self, dy: float, dx: float) -> np.ndarray:
+        """The shifted planes, contiguous (C, H, W) float32."""
+        return np.ascontiguousarray(self.shift_planes(dy, dx))
+
+
+def sinc_shift(image: np.ndarray, dy: float, dx: float) -> np.ndarray:
+    """Shift by the separable 8-tap Lanczos kernel: returns ``I(y + dy, x + dx)``, float32.
+
+    ``image`` is (H, W) or (H, W, C); borders are reflected (as in :func:`phase_shift`)."""
+    stack, was_2d = _as_stack(image)
+    return _from_stack(SeparableShifter(stack, "sinc", max(abs(dy), abs(dx))).shift(dy, dx), was_2d)
+
+
+class _SincShifter:
+    """Same interface as :class:`PhaseShifter`, shifting by the separable Lanczos kernel."""
+
+    def __init__(self, image: np.ndarray, max_shift_px: float) -> None:
+        stack, self._was_2d = _as_stack(image)
+        self._shifter = SeparableShifter(stack, "sinc", max_shift_px)
+
+    def shift_planes(self, dy: float, dx: float) -> np.ndarray:
+        return self._shifter.shift(dy, dx)
+
+    def shift(self, dy: float, dx: float) -> np.ndarray:
+        return _from_stack(self._shifter.shift(dy, dx), self._was_2d)
+
+
 class _InterpShifter:
     """Same interface as :class:`PhaseShifter`, shifting by interpolation."""
 
@@ -157,10 +271,12 @@ class _InterpShifter:
 
 
 def make_shifter(image: np.ndarray, method: str = "phase", max_shift_px: float = 4.0,
-                 workers: int = 1) -> PhaseShifter | _InterpShifter:
+                 workers: int = 1) -> PhaseShifter | _SincShifter | _InterpShifter:
     """An object with ``.shift(dy, dx)`` for ``method`` in :data:`SHIFT_METHODS`."""
     if method == "phase":
         return PhaseShifter(image, max_shift_px, workers)
+    if method == "sinc":
+        return _SincShifter(image, max_shift_px)
     if method in ("cubic", "linear"):
         return _InterpShifter(image, method)
     raise ValueError(f"shift method must be one of {SHIFT_METHODS}, got {method!r}")

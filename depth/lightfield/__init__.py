@@ -11,6 +11,7 @@ One module per step, in the order a raw picture goes through them:
 ``decode``        raw lenslet image + white image -> sub-aperture views (devignetting, hex -> rect)
 ``calibrate``     field-curvature calibration from EPI slopes (Eq. 4 of Ko et al. 2018)
 ``image_io``      plain RGB image files (8/16 bit) in and out
+``lytro_optics``  the optical constants of a first-generation Lytro over skin (defaults for input without metadata)
 
 This room imports only :mod:`depth.fileio` from the rest of ``depth``.
 """

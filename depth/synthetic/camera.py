@@ -43,19 +43,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# the real camera's optics (light-field input), rendered with by every generator
+from depth.lightfield.lytro_optics import LYTRO_SPACING_M, LYTRO_VIEW_ANGLE_STEP_DEG, lytro_depth_per_disparity_m
+
 __all__ = ["CameraModel", "LYTRO_VIEW_ANGLE_STEP_DEG", "LYTRO_SPACING_M", "lytro_depth_per_disparity_m",
            "view_vignetting", "apply_camera", "render_through_lenslets"]
-
-#: Angle between neighbouring sub-aperture views of a first-generation Lytro over skin (degrees).
-LYTRO_VIEW_ANGLE_STEP_DEG = 1.4
-#: Object-side pixel size of a first-generation Lytro's decoded views at macro distance (m).
-LYTRO_SPACING_M = 30e-6
-
-
-def lytro_depth_per_disparity_m(spacing_m: float = LYTRO_SPACING_M,
-                                view_angle_step_deg: float = LYTRO_VIEW_ANGLE_STEP_DEG) -> float:
-    """Height (m) per pixel of disparity: ``spacing_m / tan(view_angle_step)``."""
-    return float(spacing_m) / math.tan(math.radians(view_angle_step_deg))
 
 
 @dataclass(frozen=True)

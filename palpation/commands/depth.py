@@ -16,7 +16,7 @@ from pathlib import Path
 
 from depth.pipeline import PRESETS, STAGES
 
-SHIFTS = ("auto", "phase", "cubic", "linear")
+SHIFTS = ("auto", "phase", "sinc", "cubic", "linear")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

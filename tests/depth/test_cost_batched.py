@@ -116,3 +116,16 @@ def test_batched_cubic_shift_equals_opencv(rng, weighted):
         assert np.array_equal(a.argmin(axis=0), b.argmin(axis=0))
     with pytest.raises(ValueError, match="shifts by"):
         build_cost_volumes_batched(views, values, disp, shift_method="linear")
+
+
+def test_batched_sinc_shift_equals_the_plane_by_plane_path(rng):
+    """The batched 8-tap Lanczos shift (OpenCV's sepFilter2D per view inside the workers)
+    gives the costs of the OpenCV path's make_shifter("sinc") to float32 rounding."""
+    views, values, validity = _views(rng)
+    disp = np.linspace(-0.213, 0.187, 9)
+    kw = dict(tau1=0.05, tau2=0.01, validity=validity)
+    expected = build_cost_volumes(views, values, disp, shift_method="sinc", **kw)
+    got = build_cost_volumes_batched(views, values, disp, shift_method="sinc", threads=2, **kw)
+    for a, b in zip(got, expected):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5 * float(np.abs(b).max()))
+        assert np.array_equal(a.argmin(axis=0), b.argmin(axis=0))

@@ -147,7 +147,9 @@ class DepthConfig:
     lambda1: float = 0.0005  # ours, cost units per label
     lambda2: float = 0.0005  # ours, cost units per label
     smooth_truncation: float | None = None  # paper: plain |d - d'|
-    gc_cycles: int = 2
+    # ours, measured (issue 15): one α-expansion sweep, warm-started from the WTA labels; on the
+    # Lytro-sized benchmark (seeds 11 and 23) a second sweep changed no label and cost 0.8 s
+    gc_cycles: int = 1
     # Jeon-style weighted median filter (baseline only)
     weighted_median: bool = False
     wmf_radius: int = 7

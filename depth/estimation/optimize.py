@@ -101,13 +101,14 @@ def eq12_energy(labels: np.ndarray, volume: np.ndarray, anchor: np.ndarray, mask
 
 
 def graph_cut(volume: np.ndarray, anchor: np.ndarray, mask: np.ndarray, lambda1: float = 0.002,
-              lambda2: float = 0.002, truncation: float | None = None, max_cycles: int = 3,
+              lambda2: float = 0.002, truncation: float | None = None, max_cycles: int | None = 3,
               initial: np.ndarray | None = None) -> np.ndarray:
     """Minimise Eq. 12 by α-expansion (PyMaxflow); returns labels (H, W) int32.
 
     ``volume`` (L, H, W) costs; ``anchor`` (H, W) the WTA labels d_a; ``mask`` (H, W) bool ζ;
     ``lambda1``, ``lambda2`` in cost units per label of difference; ``truncation`` in labels
-    (None: the plain L1 of the paper); ``max_cycles`` expansion sweeps over all labels.
+    (None: the plain L1 of the paper); ``max_cycles`` expansion sweeps over all labels (None:
+    until a sweep changes no label; the pipeline runs one, see ``DepthConfig.gc_cycles``).
     """
     import maxflow.fastmin  # noqa: PLC0415 - compiled extension, imported when used
 

@@ -70,3 +70,26 @@ def test_bad_parameters():
         confident_labels(volume, 1.0)
     with pytest.raises(ValueError, match="lambda"):
         graph_cut(volume, np.zeros((8, 8), int), np.ones((8, 8), bool), -1.0, 0.1)
+
+
+@pytest.mark.parametrize("lam, energy_bound, label_bound", [(0.0005, 1e-3, 0.01), (0.003, 5e-3, 0.03)])
+def test_one_expansion_cycle_is_within_a_stated_bound_of_convergence(lam, energy_bound, label_bound):
+    """The pipeline runs one α-expansion cycle (DepthConfig.gc_cycles = 1): on a smooth
+    multi-label scene its Eq. 12 energy is within 0.1 % (the default λ) / 0.5 % (6x the
+    default) of the cycles run to convergence, with at most 1 % / 3 % of the labels
+    different (measured: 0.02 % / 0.2 % and 0.3 % / 1.5 %; on the Lytro-sized benchmark
+    volumes the second cycle changed no label)."""
+    rng = np.random.default_rng(3)
+    h = w = 48
+    n = 16
+    yy, xx = np.mgrid[0:h, 0:w]
+    truth = np.clip(np.round(6 + 5 * np.sin(xx / 7.0) + 3 * np.cos(yy / 9.0)), 0, n - 1).astype(int)
+    volume = (0.004 * np.abs(np.arange(n)[:, None, None] - truth[None])
+              + 0.03 * rng.random((n, h, w))).astype(np.float32)
+    anchor, mask, _ = confident_labels(volume, 0.5)
+    one = graph_cut(volume, anchor, mask, lam, lam, None, 1)
+    full = graph_cut(volume, anchor, mask, lam, lam, None, None)
+    e_one, e_full = (eq12_energy(lab, volume, anchor, mask, lam, lam) for lab in (one, full))
+    assert e_full <= e_one <= e_full * (1 + energy_bound)
+    assert e_one < eq12_energy(anchor, volume, anchor, mask, lam, lam)
+    assert np.mean(one != full) <= label_bound

@@ -18,8 +18,8 @@ from typing import Any, Iterable, Mapping, Sequence
 
 from depth.fileio import atomic_save_bytes, json_default
 
-__all__ = ["REPORTS_DIR", "command_line", "load_note", "machine_facts", "markdown_table", "report_header",
-           "write_report"]
+__all__ = ["REPORTS_DIR", "command_line", "load_note", "machine_facts", "markdown_table", "target_table",
+           "report_header", "write_report"]
 
 #: Where the committed reports live, relative to the repository root (the benchmarks' default).
 REPORTS_DIR = Path("assets") / "docs" / "reports"
@@ -97,6 +97,17 @@ def markdown_table(headers: Sequence[str], rows: Iterable[Sequence[Any]], digits
             raise ValueError(f"markdown_table: a row has {len(row)} cells for {len(headers)} headers")
         lines.append("| " + " | ".join(_cell(v, digits) for v in row) + " |")
     return "\n".join(lines) + "\n"
+
+
+def target_table(rows: Iterable[Sequence[Any]]) -> str:
+    """A table of targets against what this run measured: rows of (target, measured, met).
+
+    ``met`` is True / False, or None where the run cannot tell (e.g. a target for an idle
+    machine measured on a loaded one); the table is written by the benchmark that measured the
+    numbers, so the docs link to it instead of restating them."""
+    verdict = {True: "met", False: "not met", None: "see note"}
+    return markdown_table(["target", "measured in this run", "verdict"],
+                          [[target, measured, verdict[met]] for target, measured, met in rows])
 
 
 def write_report(path_md: str | os.PathLike, title: str, body: str, data: Mapping[str, Any],

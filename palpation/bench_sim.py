@@ -143,7 +143,9 @@ def bench_command(lines: int = 20, repeat: int = 3) -> dict:
 
 
 def run_benchmark(lines: int = 20, repeat: int = 3) -> dict:
-    return {"lines": lines, "repeat": repeat, "loop": bench_loop(lines, repeat), "whole_command": bench_command(lines, repeat)}
+    load = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+    return {"lines": lines, "repeat": repeat, "load_average_start": load, "loop": bench_loop(lines, repeat),
+            "whole_command": bench_command(lines, repeat)}
 
 
 def to_markdown(result: dict) -> str:
@@ -160,9 +162,40 @@ def to_markdown(result: dict) -> str:
          f"{cmd['simulated_s']:.2f} s simulated in {cmd['wall_s_best']:.2f} s (bare `python -c pass`: "
          f"{cmd['bare_python_start_s']:.2f} s)"],
     ]
+    from depth.report import target_table
+
     return (f"{loop['ticks']} ticks ({loop['simulated_s']:.2f} s simulated) of a {result['lines']}-line raster over "
             f"the bundled heightfield; best of {result['repeat']}.\n\n"
-            + markdown_table(["what", "figure", "detail"], rows))
+            + markdown_table(["what", "figure", "detail"], rows)
+            + "\nIssue 15's targets against this run:\n\n" + target_table(targets(result)))
+
+
+#: Issue 15's targets: the whole command and the loop alone against real time, one step.
+TARGET_COMMAND_X = 10.0
+TARGET_LOOP_X = 50.0
+TARGET_STEP_US = 20.0
+
+
+def targets(result: dict) -> list[tuple[str, str, bool | None]]:
+    """Issue 15's simulation targets against this run: (target, measured, met).  Wall-clock
+    figures that miss a target on a loaded machine (1-minute load average at least 1 at the
+    start) are undecided rather than failed; the step's median is far less sensitive to load."""
+    loop, cmd = result["loop"], result["whole_command"]
+    load = result.get("load_average_start")
+    loaded = load is not None and load[0] >= 1.0
+    note = f" (load {load[0]:.2f} at the start)" if load else ""
+
+    def verdict(ok: bool) -> bool | None:
+        return True if ok else (None if loaded else False)
+
+    return [
+        (f"`{cmd['command']}` ≥ {TARGET_COMMAND_X:g}× real time, start-up and files included",
+         f"{cmd['x_realtime']:.1f}×{note}", verdict(cmd["x_realtime"] >= TARGET_COMMAND_X)),
+        (f"the loop alone ≥ {TARGET_LOOP_X:g}× real time", f"{loop['loop_x_realtime']:.1f}×{note}",
+         verdict(loop["loop_x_realtime"] >= TARGET_LOOP_X)),
+        (f"`ServoLoop.step` with the simulated device ≤ {TARGET_STEP_US:g} µs median",
+         f"{loop['step_median_us']:.2f} µs{note}", loop["step_median_us"] <= TARGET_STEP_US),
+    ]
 
 
 def main(argv: list[str] | None = None) -> int:

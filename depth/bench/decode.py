@@ -113,6 +113,7 @@ def run_benchmark(size: int = 3280, repeat: int = 3, seed: int = 0, demosaic: st
 
     from depth.synthetic.lenslet import SynthCamera, synthesise_raw, textured_lightfield
 
+    load_start = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     camera = SynthCamera(height=size, width=size, noise=0.002, seed=seed)
     rows = int(size / (camera.pitch_px * np.sqrt(3) / 2)) + 8
     t0 = time.perf_counter()
@@ -136,7 +137,8 @@ def run_benchmark(size: int = 3280, repeat: int = 3, seed: int = 0, demosaic: st
             runs[name]["demosaic"] = name
     facts = dict(size=size, synthesis_s=synth_s, repeat=repeat, pitch_true_px=camera.pitch_px,
                  python=platform.python_version(), machine=platform.machine(), cpus=os.cpu_count(),
-                 omp_num_threads=os.environ.get("OMP_NUM_THREADS"), date=time.strftime("%Y-%m-%d"))
+                 omp_num_threads=os.environ.get("OMP_NUM_THREADS"), date=time.strftime("%Y-%m-%d"),
+                 load_average_start=load_start)
     if isinstance(demosaic, str):
         return {**runs[demosaic], **facts}
     return {"runs": runs, **facts}
@@ -168,12 +170,36 @@ def report_body(result: dict) -> str:
     names = list(runs)
     rows = [[f"{label} ({unit})" if unit else label] + [runs[n][key] for n in names] for label, key, unit in _REPORT_ROWS]
     shape = next(iter(runs.values()))["output_shape"]
-    return (f"Synthetic first-generation (F01-like) raw of {result['size']}x{result['size']} px, lenslet pitch "
+    text = (f"Synthetic first-generation (F01-like) raw of {result['size']}x{result['size']} px, lenslet pitch "
             f"{result['pitch_true_px']} px, decoded in a fresh child process per demosaic "
             f"(`OMP_NUM_THREADS={result['omp_num_threads']}`), {result['repeat']} decode(s) each; output "
             f"{shape[0]}x{shape[1]} views of {shape[2]}x{shape[3]} px.  Synthesis ({result['synthesis_s']:.1f} s) is not "
             "part of the decode.\n\n"
             + markdown_table(["step"] + [f"`demosaic={n}`" for n in names], rows, digits=2))
+    rows = targets(result)
+    if rows:
+        from depth.report import target_table
+
+        text += "\nIssue 15's target against this run:\n\n" + target_table(rows)
+    return text
+
+
+#: Issue 15's target: a 3280² raw decoded in this many seconds once the grid is cached.
+TARGET_DECODE_S = 2.0
+
+
+def targets(result: dict) -> list[tuple[str, str, bool | None]]:
+    """Issue 15's decode target against this run (the default, lenslet-aware demosaic)."""
+    run = result["runs"].get("lenslet")
+    if run is None or result["size"] != 3280:
+        return []
+    load = result.get("load_average_start")
+    best = run["decode_s_best"]
+    loaded = load is not None and load[0] >= 1.0
+    met = True if best <= TARGET_DECODE_S else (None if loaded else False)
+    return [(f"decode of a 3280² raw ≤ {TARGET_DECODE_S:g} s after the grid is cached (default demosaic)",
+             f"{best:.2f} s best of {result['repeat']} ({run['decode_cpu_s_best']:.2f} s CPU), load "
+             f"{load[0] if load else '?'} at the start", met)]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,27 +1,34 @@
 """Depth performance benchmark: the pipeline's time beside a plain WTA measured in the same run.
 
 ``python -m depth.bench.performance [--size 380] [--views 9] [--seed 11] [--repeat 1]
-[--compute cpu cuda] [--report assets/docs/reports/depth_performance.md]``
+[--compute cpu cuda] [--opencv-reference] [--report assets/docs/reports/depth_performance.md]``
 
 On one generated skin light field (``depth.synthetic.lightfield``, 9×9 views of 380² px by
 default: Lytro size) it times, each ``--repeat`` times (best wall time kept), in one process:
 
 * **plain WTA** (the reference): the mean over the views of a SAD + absolute-gradient cost
-  (Jeon et al.'s terms, phase shift of Eq. 5), 7×7 box aggregation, winner takes all over 33
-  labels in −1…1 px, parabola sub-label; cost stage on the OpenCV path.  A method any depth
-  pipeline should beat on time and accuracy alike, so the pipeline's cost is quoted as a
-  multiple of it ("×WTA"), which the machine's load changes far less than the seconds;
+  (Jeon et al.'s terms), 7×7 box aggregation, winner takes all over 33 labels in −1…1 px,
+  parabola sub-label (the pipeline's ``plain_wta`` preset), cost stage on the OpenCV path.
+  A method any depth pipeline should beat on time and accuracy alike, so the pipeline's cost
+  is quoted as a multiple of it ("×WTA"), which the machine's load changes far less than the
+  seconds;
 * **paper** - the default :class:`depth.pipeline.DepthConfig`, cost stage batched in torch on
   each ``--compute`` device (``cpu``; ``cuda`` when torch sees a GPU);
-* **paper, OpenCV cost** - the same configuration with the previous, plane-by-plane cost stage
+* **paper, 2 expansion cycles** - the default before issue 15's second round (``gc_cycles=2``):
+  what the single α-expansion sweep of today's default saves, and that it gives the same result;
+* **paper, sinc shift** - the default with the 8-tap Lanczos shift instead of Eq. 5's phase
+  shift (``shift_method="sinc"``): the faster shift and what it costs in accuracy;
+* with ``--opencv-reference``, **paper, OpenCV cost** - the plane-by-plane cost stage
   (``cost_backend="opencv"``, the reference implementation of the batched one).
 
 Each run reports wall and CPU seconds per stage, the peak resident memory of the process
 during the run (Linux ``VmHWM``, reset before each run), the memory the pipeline estimated
 before it started, and the accuracy against the generator's ground truth (MSE×100,
-BadPix(0.07)).  Torch's import is timed once on its own and not counted in the runs.  Saves
-a Markdown report with its JSON beside it (:func:`depth.report.write_report`; default
-``assets/docs/reports/depth_performance.md``).
+BadPix(0.07)), and the report ends with issue 15's targets against this run.  Torch's import
+is timed once on its own and not counted in the runs.  Saves a Markdown report with its JSON
+beside it (:func:`depth.report.write_report`; default
+``assets/docs/reports/depth_performance.md``).  Seed 11 is the light field the choices were
+measured on; another seed (e.g. ``--seed 23``) is held out.
 """
 
 from __future__ import annotations
@@ -76,10 +83,27 @@ def _timed_run(lf, config: DepthConfig, repeat: int) -> dict[str, Any]:
     return best
 
 
+#: Issue 15's targets for the depth pipeline (see :func:`targets`).
+TARGET_X_WTA = 1.5
+TARGET_WALL_S = 5.0
+TARGET_MEMORY_MIB = 1024.0
+#: Runs whose MSE agree within this share are "the same accuracy" (float rounding of the
+#: batched sums moves a label now and then; repeated runs of one configuration agree to 1e-6).
+SAME_ACCURACY_SHARE = 0.05
+
+DEFAULT_RUN = "paper, batched cost (cpu)"
+PREVIOUS_RUN = "paper, 2 expansion cycles (previous default)"
+SINC_RUN = "paper, sinc shift (8-tap Lanczos)"
+
+
 def run_benchmark(size: int = 380, n_views: int = 9, seed: int = 11, repeat: int = 1,
-                  devices: Sequence[str] = ("cpu",), opencv_reference: bool = True,
+                  devices: Sequence[str] = ("cpu",), opencv_reference: bool = False,
                   progress: bool = True) -> dict[str, Any]:
-    """Plain WTA, the default pipeline per device and (optionally) on the OpenCV cost path."""
+    """Plain WTA, the default pipeline per device, its previous default and the sinc shift
+    (and optionally the OpenCV cost path), in one process."""
+    import os
+
+    load_start = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     t0 = time.perf_counter()
     import torch
 
@@ -93,8 +117,10 @@ def run_benchmark(size: int = 380, n_views: int = 9, seed: int = 11, repeat: int
         if device == "cuda" and not torch.cuda.is_available():
             continue
         plan.append((f"paper, batched cost ({device})", DepthConfig(compute=device)))
+    plan.append((PREVIOUS_RUN, DepthConfig(compute="cpu", gc_cycles=2)))
+    plan.append((SINC_RUN, DepthConfig(compute="cpu", shift_method="sinc")))
     if opencv_reference:
-        plan.append(("paper, OpenCV cost (previous)", DepthConfig(cost_backend="opencv")))
+        plan.append(("paper, OpenCV cost (plane by plane)", DepthConfig(cost_backend="opencv")))
     for name, config in plan:
         if progress:
             print(f"  {name} ...", file=sys.stderr, flush=True)
@@ -104,12 +130,47 @@ def run_benchmark(size: int = 380, n_views: int = 9, seed: int = 11, repeat: int
         run["x_wta"] = run["wall_s"] / reference
     return {"size_px": size, "n_views": n_views, "seed": seed, "repeat": repeat, "synthesis_s": synth_s,
             "torch_import_s": torch_import_s, "torch": torch.__version__, "torch_threads": torch.get_num_threads(),
-            "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None, "runs": runs}
+            "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
+            "load_average_start": load_start, "cpu_count": os.cpu_count(), "runs": runs}
+
+
+def targets(result: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
+    """Issue 15's depth targets against this run: (target, measured, met)."""
+    runs = result["runs"]
+    wta, default = runs["plain WTA (reference)"], runs.get(DEFAULT_RUN)
+    if default is None:
+        return []
+    rows: list[tuple[str, str, bool | None]] = []
+    rows.append((f"the default configuration ≤ {TARGET_X_WTA}× the plain WTA of the same run",
+                 f"{default['x_wta']:.2f}× ({default['wall_s']:.2f} s against {wta['wall_s']:.2f} s)",
+                 default["x_wta"] <= TARGET_X_WTA))
+    previous = runs.get(PREVIOUS_RUN)
+    if previous is not None:
+        same = abs(default["mse_x100"] - previous["mse_x100"]) <= SAME_ACCURACY_SHARE * previous["mse_x100"] + 1e-4
+        rows.append(("at the same accuracy (against the previous default, 2 expansion cycles)",
+                     f"MSE×100 {default['mse_x100']:.4f} / BadPix(0.07) {default['badpix_007']:.4f} against "
+                     f"{previous['mse_x100']:.4f} / {previous['badpix_007']:.4f} (plain WTA: "
+                     f"{wta['mse_x100']:.4f} / {wta['badpix_007']:.4f})", same))
+    load = result.get("load_average_start")
+    idle = load is not None and load[0] < 0.5
+    wall = default["wall_s"]
+    rows.append((f"under {TARGET_WALL_S:g} s on two idle cores",
+                 f"{wall:.2f} s wall, {default['cpu_s']:.2f} s CPU on {result.get('cpu_count')} cores at load "
+                 f"{load[0] if load else '?'}" + ("" if idle else " (not idle: the seconds are the load's too)"),
+                 True if wall < TARGET_WALL_S else (False if idle else None)))
+    grown = (default["peak_rss_mib"] - default["rss_before_mib"]
+             if default.get("peak_rss_mib") and default.get("rss_before_mib") else None)
+    rows.append((f"peak memory ≤ {TARGET_MEMORY_MIB:.0f} MiB at Lytro size, estimated before allocation",
+                 f"estimated {default['estimated_peak_mib']:.0f} MiB; peak RSS of the whole process "
+                 f"{default['peak_rss_mib']:.0f} MiB" + (f" ({grown:.0f} MiB above its start)" if grown else ""),
+                 default["estimated_peak_mib"] <= TARGET_MEMORY_MIB
+                 and (default["peak_rss_mib"] or 0) <= TARGET_MEMORY_MIB))
+    return rows
 
 
 def to_markdown(result: dict[str, Any]) -> str:
     """Tables of the runs: wall / CPU / ×WTA / cost stage / memory / accuracy."""
-    from depth.report import markdown_table
+    from depth.report import markdown_table, target_table
 
     rows = []
     for name, run in result["runs"].items():
@@ -133,6 +194,10 @@ def to_markdown(result: dict[str, Any]) -> str:
     stages = [s for s in STAGES if s in seen]
     text += markdown_table(["run"] + stages, [[name] + [run["stages"].get(s, {}).get("time_s") for s in stages]
                                               for name, run in result["runs"].items()], digits=2)
+    rows = targets(result)
+    if rows:
+        text += "\nIssue 15's targets against this run (the default configuration, run "
+        text += f"\"{DEFAULT_RUN}\"):\n\n" + target_table(rows)
     return text
 
 
@@ -146,14 +211,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=1, help="runs per configuration (the best is kept)")
     parser.add_argument("--compute", nargs="+", default=["cpu", "cuda"], choices=("cpu", "cuda"),
                         help="devices of the batched cost stage (cuda skipped without a GPU)")
-    parser.add_argument("--no-opencv-reference", action="store_true", help="skip the OpenCV cost-path run")
+    parser.add_argument("--opencv-reference", action="store_true",
+                        help="also run the plane-by-plane OpenCV cost path (about 10 s more)")
     parser.add_argument("--report", default=str(REPORTS_DIR / "depth_performance.md"), metavar="FILE.md",
                         help="Markdown report, JSON beside it (default %(default)s)")
     args = parser.parse_args(argv)
     if args.size < 40 or args.views < 3 or args.views % 2 == 0 or args.repeat < 1:
         parser.error("--size must be >= 40, --views odd >= 3, --repeat >= 1")
-    result = run_benchmark(args.size, args.views, args.seed, args.repeat, args.compute,
-                           not args.no_opencv_reference)
+    result = run_benchmark(args.size, args.views, args.seed, args.repeat, args.compute, args.opencv_reference)
     text = to_markdown(result)
     publish_report(args.report, "Depth performance", text, result,
                           command=command_line("python -m depth.bench.performance", argv))

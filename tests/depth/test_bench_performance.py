@@ -9,13 +9,18 @@ def test_performance_bench_runs_and_reports(tmp_path):
     from depth.bench.performance import main
 
     report = tmp_path / "perf.md"
-    assert main(["--size", "40", "--views", "3", "--compute", "cpu", "--report", str(report)]) == 0
+    assert main(["--size", "40", "--views", "3", "--compute", "cpu", "--opencv-reference",
+                 "--report", str(report)]) == 0
     result = json.loads(report.with_suffix(".json").read_text())
     runs = result["runs"]
     assert runs["plain WTA (reference)"]["x_wta"] == 1.0
-    batched, previous = runs["paper, batched cost (cpu)"], runs["paper, OpenCV cost (previous)"]
+    batched, previous = runs["paper, batched cost (cpu)"], runs["paper, OpenCV cost (plane by plane)"]
     # the two cost paths are the same method: same accuracy
     assert abs(batched["mse_x100"] - previous["mse_x100"]) <= 1e-3 * previous["mse_x100"]
     assert abs(batched["badpix_007"] - previous["badpix_007"]) <= 0.002
     assert batched["cost_device"] == "cpu" and "×WTA" in report.read_text()
     assert result["machine"]["cpus"] >= 1
+    # the runs that show what the defaults changed, and the targets table written from this run
+    assert {"paper, 2 expansion cycles (previous default)", "paper, sinc shift (8-tap Lanczos)"} <= set(runs)
+    text = report.read_text()
+    assert "Issue 15's targets" in text and "≤ 1.5× the plain WTA" in text and "estimated before allocation" in text

@@ -230,3 +230,17 @@ def test_strip_threads_give_the_same_bits(rng):
         out = np.empty((64, 50, 3), np.float32)
         outs.append((demosaic_lenslet(mosaic, usable, labels, "GRBG", out, strip_rows=10, workers=workers), out))
     assert np.array_equal(outs[0][0], outs[1][0]) and np.array_equal(outs[0][1], outs[1][1])
+
+
+def test_decode_target_row_says_met_not_met_or_loaded():
+    """The decode report's target row: met under 2 s, not met on an idle machine, undecided on a loaded one."""
+    from depth.bench.decode import targets
+
+    def result(best, load):
+        return {"size": 3280, "repeat": 2, "load_average_start": [load, 0.0, 0.0],
+                "runs": {"lenslet": {"decode_s_best": best, "decode_cpu_s_best": 2.5}}}
+
+    assert [row[2] for row in targets(result(1.8, 3.0))] == [True]
+    assert [row[2] for row in targets(result(2.3, 0.2))] == [False]
+    assert [row[2] for row in targets(result(2.3, 3.0))] == [None]
+    assert targets({**result(1.0, 0.0), "size": 260}) == []

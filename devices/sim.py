@@ -44,7 +44,8 @@ e.g. ``sim:press?force_n=2&hold_s=1.5`` (keywords of :func:`open_sim`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import MISSING, dataclass
+from dataclasses import fields as dataclass_fields
 
 import numpy as np
 
@@ -227,6 +228,8 @@ class HandParams:
 
 
 _new_state = object.__new__  # DeviceState without its generated __init__ (read(), once per tick)
+#: DeviceState's fields that have defaults, and the defaults (read() starts from them).
+_STATE_DEFAULTS = {f.name: f.default for f in dataclass_fields(DeviceState) if f.default is not MISSING}
 
 #: Ticks per block of precomputed tremor offsets (:meth:`SimulatedStylus._tremor_rows`): 1 s.
 _TREMOR_BLOCK = 1000
@@ -361,8 +364,11 @@ class SimulatedStylus(HapticDevice):
         # the frozen dataclass's generated __init__ (four object.__setattr__ calls) costs more
         # than the rest of read(); its fields are filled directly, the same object results
         state = _new_state(DeviceState)
-        state.__dict__.update(t_s=self.t_s, position_m=np.array(self._out),
-                              velocity_m_s=np.array(self._vel_est) if self.report_velocity else None, buttons=0)
+        fields = state.__dict__
+        fields.update(_STATE_DEFAULTS)  # every field with a default (buttons, ...), then the reading
+        fields["t_s"] = self.t_s
+        fields["position_m"] = np.array(self._out)
+        fields["velocity_m_s"] = np.array(self._vel_est) if self.report_velocity else None
         return state
 
     def zero(self) -> None:

@@ -76,3 +76,26 @@ def test_tremor_blocks_and_odd_periods_keep_the_reference_bits(monkeypatch, bloc
         stylus._f = tuple(force)
         stylus._advance(dt)
         assert stylus._x == x and stylus._v == v, f"tick {tick}"
+
+
+def test_read_fills_every_field_of_the_device_state():
+    """read() builds DeviceState without its generated __init__: every field is set, the
+    defaults included (a field added to DeviceState gets its default here too), and the
+    state stays frozen."""
+    import dataclasses
+
+    from devices.base import DeviceState
+
+    stylus = open_sim("raster", lines=1, seed=2)
+    stylus.open()
+    stylus.write_force(np.zeros(3))
+    state = stylus.read()
+    assert type(state) is DeviceState
+    names = [f.name for f in dataclasses.fields(DeviceState)]
+    assert set(vars(state)) == set(names)
+    expected = DeviceState(stylus.t_s, np.array(stylus._out), None)
+    for name in names:
+        got, want = getattr(state, name), getattr(expected, name)
+        assert np.array_equal(got, want) if isinstance(want, np.ndarray) else got == want, name
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        state.t_s = 1.0

@@ -227,6 +227,7 @@ class HandParams:
             raise ValueError(f"simulated hand substeps must be an integer >= 1, got {self.substeps!r}")
 
 
+_F64 = np.dtype(np.float64)  # write_force's fast path: the servo's native float64 (3,) array
 _new_state = object.__new__  # DeviceState without its generated __init__ (read(), once per tick)
 #: DeviceState's fields that have defaults, and the defaults (read() starts from them).
 _STATE_DEFAULTS = {f.name: f.default for f in dataclass_fields(DeviceState) if f.default is not MISSING}
@@ -383,7 +384,7 @@ class SimulatedStylus(HapticDevice):
         """
         if not self._is_open:
             self._check_open()
-        if type(force_n) is np.ndarray and force_n.dtype == np.float64 and force_n.shape == (3,):
+        if type(force_n) is np.ndarray and force_n.dtype is _F64 and force_n.ndim == 1 and force_n.size == 3:
             fx, fy, fz = force_n.tolist()  # the servo loop's case: no conversion, no copy
         else:
             fx, fy, fz = np.asarray(force_n, dtype=np.float64).reshape(3).tolist()

@@ -125,9 +125,10 @@ def run_benchmark(size: int = 380, n_views: int = 9, seed: int = 11, repeat: int
         if progress:
             print(f"  {name} ...", file=sys.stderr, flush=True)
         runs[name] = _timed_run(lf, config, repeat)
-    reference = runs["plain WTA (reference)"]["wall_s"]
+    reference = runs["plain WTA (reference)"]
     for run in runs.values():
-        run["x_wta"] = run["wall_s"] / reference
+        run["x_wta"] = run["wall_s"] / reference["wall_s"]
+        run["x_wta_cpu"] = run["cpu_s"] / reference["cpu_s"]
     return {"size_px": size, "n_views": n_views, "seed": seed, "repeat": repeat, "synthesis_s": synth_s,
             "torch_import_s": torch_import_s, "torch": torch.__version__, "torch_threads": torch.get_num_threads(),
             "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
@@ -140,10 +141,18 @@ def targets(result: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
     wta, default = runs["plain WTA (reference)"], runs.get(DEFAULT_RUN)
     if default is None:
         return []
+    load = result.get("load_average_start")
+    cores = result.get("cpu_count") or 1
+    idle = load is not None and load[0] < 0.5
+    crowded = load is not None and load[0] > cores  # more runnable processes than cores
     rows: list[tuple[str, str, bool | None]] = []
+    # on a crowded machine the wall-time ratio is the scheduler's as much as the code's: the
+    # CPU-time ratio is quoted beside it, and a miss of the wall ratio alone stays undecided
+    x_wall, x_cpu = default["x_wta"], default["x_wta_cpu"]
+    met = True if x_wall <= TARGET_X_WTA else (None if crowded and x_cpu <= TARGET_X_WTA else False)
     rows.append((f"the default configuration ≤ {TARGET_X_WTA}× the plain WTA of the same run",
-                 f"{default['x_wta']:.2f}× ({default['wall_s']:.2f} s against {wta['wall_s']:.2f} s)",
-                 default["x_wta"] <= TARGET_X_WTA))
+                 f"{x_wall:.2f}× in wall time ({default['wall_s']:.2f} s against {wta['wall_s']:.2f} s), "
+                 f"{x_cpu:.2f}× in CPU time ({default['cpu_s']:.2f} s against {wta['cpu_s']:.2f} s)", met))
     previous = runs.get(PREVIOUS_RUN)
     if previous is not None:
         same = abs(default["mse_x100"] - previous["mse_x100"]) <= SAME_ACCURACY_SHARE * previous["mse_x100"] + 1e-4
@@ -151,12 +160,10 @@ def targets(result: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
                      f"MSE×100 {default['mse_x100']:.4f} / BadPix(0.07) {default['badpix_007']:.4f} against "
                      f"{previous['mse_x100']:.4f} / {previous['badpix_007']:.4f} (plain WTA: "
                      f"{wta['mse_x100']:.4f} / {wta['badpix_007']:.4f})", same))
-    load = result.get("load_average_start")
-    idle = load is not None and load[0] < 0.5
     wall = default["wall_s"]
     rows.append((f"under {TARGET_WALL_S:g} s on two idle cores",
-                 f"{wall:.2f} s wall, {default['cpu_s']:.2f} s CPU on {result.get('cpu_count')} cores at load "
-                 f"{load[0] if load else '?'}" + ("" if idle else " (not idle: the seconds are the load's too)"),
+                 f"{wall:.2f} s wall, {default['cpu_s']:.2f} s CPU on {cores} cores at load "
+                 + (f"{load[0]:.2f}" if load else "?") + ("" if idle else " (not idle: the seconds are the load's too)"),
                  True if wall < TARGET_WALL_S else (False if idle else None)))
     grown = (default["peak_rss_mib"] - default["rss_before_mib"]
              if default.get("peak_rss_mib") and default.get("rss_before_mib") else None)
@@ -176,14 +183,15 @@ def to_markdown(result: dict[str, Any]) -> str:
     for name, run in result["runs"].items():
         cost = run["stages"].get("cost", {})
         grown = (run["peak_rss_mib"] - run["rss_before_mib"]) if run["peak_rss_mib"] and run["rss_before_mib"] else None
-        rows.append([name, run["wall_s"], run["cpu_s"], run["x_wta"], cost.get("time_s"),
+        rows.append([name, run["wall_s"], run["cpu_s"], run["x_wta"], run.get("x_wta_cpu"), cost.get("time_s"),
                      run["stages"].get("graph_cut", {}).get("time_s"), run["peak_rss_mib"], grown,
                      run["estimated_peak_mib"], run["mse_x100"], run["badpix_007"]])
     text = (f"Generated skin light field: {result['n_views']}×{result['n_views']} views of "
             f"{result['size_px']}² px (seed {result['seed']}, diffuse light), best of {result['repeat']} "
             f"run(s) each, one process; torch {result['torch']} (import {result['torch_import_s']:.2f} s, "
-            f"not counted). ×WTA: wall time over the plain WTA's in this run.\n\n")
-    text += markdown_table(["run", "wall (s)", "CPU (s)", "×WTA", "cost stage (s)", "graph cut (s)",
+            f"not counted). ×WTA: wall time over the plain WTA's in this run; ×WTA (CPU): the same for the "
+            f"CPU time of all threads, which a crowded machine changes less.\n\n")
+    text += markdown_table(["run", "wall (s)", "CPU (s)", "×WTA", "×WTA (CPU)", "cost stage (s)", "graph cut (s)",
                             "peak RSS (MiB)", "RSS growth (MiB)", "estimated (MiB)", "MSE×100", "BadPix(0.07)"],
                            rows, digits=3)
     text += ("\nPeak RSS: the whole process (Python, NumPy, OpenCV, torch, the light field and its ground "

@@ -24,3 +24,19 @@ def test_performance_bench_runs_and_reports(tmp_path):
     assert {"paper, 2 expansion cycles (previous default)", "paper, sinc shift (8-tap Lanczos)"} <= set(runs)
     text = report.read_text()
     assert "Issue 15's targets" in text and "≤ 1.5× the plain WTA" in text and "estimated before allocation" in text
+
+
+def test_depth_targets_decide_on_an_idle_machine_and_wait_on_a_crowded_one():
+    from depth.bench.performance import DEFAULT_RUN, PREVIOUS_RUN, targets
+
+    def result(wall, cpu, load):
+        run = {"wall_s": wall, "cpu_s": cpu, "x_wta": wall / 6.0, "x_wta_cpu": cpu / 10.0, "mse_x100": 0.007,
+               "badpix_007": 0.0, "peak_rss_mib": 900.0, "rss_before_mib": 500.0, "estimated_peak_mib": 475.0}
+        wta = {**run, "wall_s": 6.0, "cpu_s": 10.0, "x_wta": 1.0, "x_wta_cpu": 1.0, "mse_x100": 0.66}
+        return {"load_average_start": [load, 0, 0], "cpu_count": 2,
+                "runs": {"plain WTA (reference)": wta, DEFAULT_RUN: run, PREVIOUS_RUN: dict(run)}}
+
+    verdicts = [row[2] for row in targets(result(4.8, 8.0, 0.1))]
+    assert verdicts == [True, True, True, True]
+    assert [row[2] for row in targets(result(9.6, 14.0, 0.1))][::2] == [False, False]
+    assert [row[2] for row in targets(result(9.6, 14.0, 8.0))][::2] == [None, None]  # crowded: CPU ratio 1.4

@@ -58,6 +58,8 @@ CUDA_INSTALL_HINT = ("install a CUDA build of torch, e.g. `pip install torch --i
 #: Pairs per block on the CPU: a block's 5 spectra and planes (about 3 MiB) stay in the caches;
 #: measured on 380² views, 1 pair: 7.0 ms CPU per pair, 7 labels: 9.4 ms, 4 views: 9.6 ms.
 CPU_PAIRS = 1
+#: Separable shifts (sinc, cubic) on the CPU by OpenCV's sepFilter2D (else torch slices, the GPU form).
+OPENCV_SEPARABLE_ON_CPU = True
 #: Bytes of (H, W) float32 temporaries per pair of a block (the term tensors), in planes.
 _TEMP_PLANES = 16
 
@@ -177,6 +179,9 @@ class _Context:
         self.view_weights = view_weights or {}
         self.shift_method = shift_method
         self.separable = shift_method in _TAPS
+        # separable shifts by OpenCV on the CPU, by torch slices elsewhere (the tests run the
+        # torch form on the CPU too, through OPENCV_SEPARABLE_ON_CPU)
+        self.opencv_shift = self.separable and device == "cpu" and OPENCV_SEPARABLE_ON_CPU
         self.max_shift = float(abs(max_shift))
         reach = _TAPS[shift_method][1] if self.separable else 2
         self.margin = int(math.ceil(abs(max_shift))) + reach + 1  # the separable kernel's reach beyond the shift
@@ -224,7 +229,7 @@ class _Context:
             if self.has_validity:
                 chans.append(self.validity_np[u, v])
             planes.append(np.stack(chans))
-        if self.separable and self.device == "cpu":  # padded once per view, shifted by OpenCV
+        if self.opencv_shift:  # padded once per view, shifted by OpenCV
             return [SeparableShifter(p, self.shift_method, self.max_shift) for p in planes]
         stack = self._tensor(np.stack(planes))
         if self.separable:
@@ -247,7 +252,7 @@ class _Context:
         for b, (du, dv) in enumerate(block):
             per_label = []
             for d in self.disparities_np[labels]:
-                if self.device == "cpu":
+                if self.opencv_shift:
                     per_label.append(torch.from_numpy(prepared[b].shift_planes(-d * du, -d * dv)))
                     continue
                 src = prepared[b]

@@ -129,3 +129,20 @@ def test_batched_sinc_shift_equals_the_plane_by_plane_path(rng):
     for a, b in zip(got, expected):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5 * float(np.abs(b).max()))
         assert np.array_equal(a.argmin(axis=0), b.argmin(axis=0))
+
+
+@pytest.mark.parametrize("shift", ["sinc", "cubic"])
+def test_torch_form_of_the_separable_shifts_equals_the_opencv_form(rng, monkeypatch, shift):
+    """The GPU's form of the separable shifts (torch slices and sums), run here on the CPU with
+    blocks of several views and labels, gives the OpenCV form's costs to float32 rounding."""
+    import depth.estimation.cost_batched as cb
+
+    views, values, validity = _views(rng)
+    disp = np.linspace(-0.213, 0.187, 9)
+    kw = dict(tau1=0.05, tau2=0.01, validity=validity)
+    expected = build_cost_volumes_batched(views, values, disp, shift_method=shift, threads=1, **kw)
+    monkeypatch.setattr(cb, "OPENCV_SEPARABLE_ON_CPU", False)
+    plan = cb.BatchPlan(3, 4, (0, 0), 5, 0)
+    got = build_cost_volumes_batched(views, values, disp, shift_method=shift, threads=1, plan=plan, **kw)
+    for a, b in zip(got, expected):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5 * float(np.abs(b).max()))

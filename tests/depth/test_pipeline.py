@@ -115,7 +115,7 @@ def test_bad_input_gives_clear_errors(rng):
     with pytest.raises(DepthError, match="threads"):
         DepthConfig(threads=0)
     with pytest.raises(DepthError, match="shift_method"):
-        DepthConfig(shift_method="sinc")
+        DepthConfig(shift_method="nearest")  # "sinc" is a shift now (issue 15)
     with pytest.raises(DepthError, match="spacing_m"):
         DepthConfig(spacing_m=-1.0)
 

@@ -122,7 +122,11 @@ class DecodeOptions:
 
 
 def _normalise(image: np.ndarray, black: float, white_level: float) -> np.ndarray:
-    out = (np.asarray(image, np.float32) - np.float32(black)) / np.float32(white_level - black)
+    """``(image - black) / (white_level - black)`` clipped at 0, float32: one copy, then in place
+    (the same float32 operations as the expression, without its two temporaries)."""
+    out = np.array(image, np.float32)
+    out -= np.float32(black)
+    out /= np.float32(white_level - black)
     return np.clip(out, 0.0, None, out=out)
 
 

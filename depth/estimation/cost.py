@@ -189,8 +189,9 @@ def build_cost_volumes(
         ``W_l`` = (2w+1)² box; 0 = per pixel (the guided cost-slice filter aggregates later).
     alpha_mu1, alpha_mu2 : float in [0, 1]
         Weights of the gradient term in Eq. 6 and Eq. 9.
-    shift_method : {"phase", "cubic", "linear"}
-        Eq. 5's phase shift, or interpolation (faster).
+    shift_method : {"phase", "sinc", "cubic", "linear"}
+        Eq. 5's phase shift, or interpolation (faster; ``"sinc"``: the 8-tap Lanczos kernel of
+        :class:`depth.estimation.shift.SeparableShifter`).
     view_offsets : iterable of (du, dv), optional
         Offsets from the centre of the views to use (default: all but the centre).
     workers : int

@@ -23,7 +23,9 @@ the skin's finer texture.  Three estimates of that error drive one Wiener filter
   ``z_std_m``; the filter is evaluated at a ladder of noise levels and each cell takes the
   result interpolated at its own ``z_std_m`` -- a cell that says it is clean (``z_std_m``
   near 0) keeps its height, a cell that says it is uncertain is smoothed as much as its
-  uncertainty warrants.
+  uncertainty warrants.  The claim is first checked against the map's own spectrum
+  (:func:`claim_scale`): it is scaled down to the added noise the spectrum can hold, since
+  the rest of a depth estimate's error is relief it lost, which smoothing cannot restore.
 
 The Wiener gain per spatial frequency is ``S / (S + N)`` with ``N`` the noise power at that
 frequency and ``S = max(P - N_mean, 0)`` the signal power: the 2-D periodogram smoothed over
@@ -31,6 +33,12 @@ a few bins (not radially averaged: skin's furrows run in two directions) minus t
 noise, of the heights and (the filter being linear and shift-invariant) of their slopes too,
 which is what the lateral force follows.  The map is mirrored to twice its size first so that
 the FFT's periodic boundary adds no edge artefacts.
+
+That global filter takes one signal spectrum for the whole map.  Given ``patch_cells``,
+:func:`denoise_wiener` and :func:`denoise_with_std` use the locally adaptive filter of
+:mod:`palpation.local_wiener` instead (the signal power estimated per patch of about 2 mm, the
+same noise model); :mod:`palpation.surface` does so by default (``--denoise global`` keeps the
+global one).
 """
 
 from __future__ import annotations
@@ -42,7 +50,7 @@ import numpy as np
 from scipy import ndimage
 
 __all__ = ["NoiseSpectrum", "estimate_noise_std", "estimate_noise_spectrum", "denoise_wiener",
-           "denoise_with_std", "CORRELATION_GRID_CELLS"]
+           "denoise_with_std", "claim_scale", "CORRELATION_GRID_CELLS"]
 
 #: Correlation lengths (cells, standard deviation of the Gaussian) the spectral fit tries.
 CORRELATION_GRID_CELLS = (0.0, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0, 2.5, 3.0, 4.0)
@@ -195,11 +203,14 @@ def _gain(spec: _Spectrum, noise: NoiseSpectrum, mean_noise: NoiseSpectrum | Non
     return gain
 
 
-def denoise_wiener(z: np.ndarray, noise: NoiseSpectrum | float | None = None) -> np.ndarray:
+def denoise_wiener(z: np.ndarray, noise: NoiseSpectrum | float | None = None,
+                   patch_cells: int | None = None) -> np.ndarray:
     """Wiener filter of a height map (float64, unit of ``z``).
 
     ``noise``: a :class:`NoiseSpectrum`, a white-noise standard deviation, or ``None`` for
-    the spectral estimate of :func:`estimate_noise_spectrum`.
+    the spectral estimate of :func:`estimate_noise_spectrum`.  ``patch_cells``: the locally
+    adaptive filter of :mod:`palpation.local_wiener` with patches of that side (cells);
+    ``None``: one Wiener filter for the whole map.
     """
     z = np.asarray(z, dtype=np.float64)
     if noise is None:
@@ -208,23 +219,57 @@ def denoise_wiener(z: np.ndarray, noise: NoiseSpectrum | float | None = None) ->
         noise = NoiseSpectrum(float(noise), 0.0, "given (white)")
     if not noise.std_m > 0:
         return z.copy()
+    if patch_cells is not None:
+        from palpation.local_wiener import denoise_local
+
+        return denoise_local(z, noise.std_m, noise.correlation_cells, patch_cells)
     spec = _Spectrum(z)
     return spec.filtered(_gain(spec, noise))
 
 
-def denoise_with_std(z: np.ndarray, z_std_m: np.ndarray, correlation_cells: float | None = None) -> np.ndarray:
+def claim_scale(z: np.ndarray, z_std_m: np.ndarray) -> float:
+    """How much of the claimed error a Wiener filter may remove: ``min(1, sigma_fit / rms(z_std_m))``.
+
+    A Wiener filter removes error that is *added* to the skin, independent of it.  A depth
+    estimate's 1σ also counts relief it lost (matching windows and regularisation flatten fine
+    texture: on the bundled sample's camera the estimate keeps 10-30 % of the truth's slopes,
+    ``reports/end_to_end.md``), which is missing signal, not noise on top of it: smoothing
+    cannot bring it back and only removes the texture that is left.  The spectrum of ``z``
+    bounds the added part -- no more noise than :func:`estimate_noise_spectrum` finds can lie
+    in it -- so the claim is scaled down to that where it says more.  1.0 when the claim is
+    zero or the map too small to fit.
+    """
+    std = np.asarray(z_std_m, dtype=np.float64)
+    rms = float(np.sqrt(np.mean(std ** 2))) if std.size else 0.0
+    if not rms > 0 or min(np.shape(z)) < 12:
+        return 1.0
+    return min(1.0, estimate_noise_spectrum(z).std_m / rms)
+
+
+def denoise_with_std(z: np.ndarray, z_std_m: np.ndarray, correlation_cells: float | None = None,
+                     check_claim: bool = True, patch_cells: int | None = None) -> np.ndarray:
     """Locally stationary Wiener filter driven by each cell's 1σ uncertainty ``z_std_m``.
 
     ``correlation_cells``: the error's correlation length; ``None`` fits it to the spectrum
-    with the level fixed at the rms of ``z_std_m``.  The filter is evaluated at the levels
-    ``_LADDER x max(z_std_m)`` and each cell interpolates linearly between the two that
-    bracket its own ``z_std_m``; a cell with ``z_std_m = 0`` keeps its height exactly.
+    with the level fixed at the rms of ``z_std_m``.  ``check_claim``: scale ``z_std_m`` by
+    :func:`claim_scale` first (a claim of more added noise than the spectrum holds is the
+    estimate's lost relief, which smoothing cannot restore); ``False`` takes it as it is.
+    The filter is evaluated at the levels ``_LADDER x max(z_std_m)`` and each cell
+    interpolates linearly between the two that bracket its own ``z_std_m``; a cell with
+    ``z_std_m = 0`` keeps its height exactly (only the levels some cell needs are evaluated).
+    ``patch_cells``: each level filtered by the locally adaptive filter of
+    :mod:`palpation.local_wiener` (patches of that side); ``None``: the global Wiener filter.
     """
     z = np.asarray(z, dtype=np.float64)
     std = np.asarray(z_std_m, dtype=np.float64)
     top = float(std.max()) if std.size else 0.0
     if not top > 0 or min(z.shape) < 4:
         return z.copy()
+    if check_claim:
+        scale = claim_scale(z, std)
+        std, top = std * scale, top * scale
+        if not top > 0:
+            return z.copy()
     spec = _Spectrum(z)
     rms = float(np.sqrt(np.mean(std ** 2)))
     corr = _fit(spec, fixed_std=rms).correlation_cells if correlation_cells is None else float(correlation_cells)
@@ -234,9 +279,20 @@ def denoise_with_std(z: np.ndarray, z_std_m: np.ndarray, correlation_cells: floa
     position = np.interp(std, levels, np.arange(len(levels)))
     lower = np.floor(position).astype(int)
     frac = position - lower
+    needed = set(np.unique(lower).tolist()) | {k + 1 for k in np.unique(lower[frac > 0]).tolist()}
+
+    def filtered(k: int) -> np.ndarray:
+        if k == 0 or k not in needed:
+            return z
+        if patch_cells is not None:
+            from palpation.local_wiener import denoise_local
+
+            return denoise_local(z, float(levels[k]), corr, patch_cells)
+        return spec.filtered(_gain(spec, NoiseSpectrum(float(levels[k]), corr), mean_noise))
+
     previous = z
     for k in range(len(levels)):
-        current = z if k == 0 else spec.filtered(_gain(spec, NoiseSpectrum(float(levels[k]), corr), mean_noise))
+        current = filtered(k)
         if k > 0:
             sel = lower == k - 1
             out[sel] = previous[sel] * (1.0 - frac[sel]) + current[sel] * frac[sel]

@@ -9,13 +9,34 @@ def test_performance_bench_runs_and_reports(tmp_path):
     from depth.bench.performance import main
 
     report = tmp_path / "perf.md"
-    assert main(["--size", "40", "--views", "3", "--compute", "cpu", "--report", str(report)]) == 0
+    assert main(["--size", "40", "--views", "3", "--compute", "cpu", "--opencv-reference",
+                 "--report", str(report)]) == 0
     result = json.loads(report.with_suffix(".json").read_text())
     runs = result["runs"]
     assert runs["plain WTA (reference)"]["x_wta"] == 1.0
-    batched, previous = runs["paper, batched cost (cpu)"], runs["paper, OpenCV cost (previous)"]
+    batched, previous = runs["paper, batched cost (cpu)"], runs["paper, OpenCV cost (plane by plane)"]
     # the two cost paths are the same method: same accuracy
     assert abs(batched["mse_x100"] - previous["mse_x100"]) <= 1e-3 * previous["mse_x100"]
     assert abs(batched["badpix_007"] - previous["badpix_007"]) <= 0.002
     assert batched["cost_device"] == "cpu" and "×WTA" in report.read_text()
     assert result["machine"]["cpus"] >= 1
+    # the runs that show what the defaults changed, and the targets table written from this run
+    assert {"paper, 2 expansion cycles (previous default)", "paper, sinc shift (8-tap Lanczos)"} <= set(runs)
+    text = report.read_text()
+    assert "Issue 15's targets" in text and "≤ 1.5× the plain WTA" in text and "estimated before allocation" in text
+
+
+def test_depth_targets_decide_on_an_idle_machine_and_wait_on_a_crowded_one():
+    from depth.bench.performance import DEFAULT_RUN, PREVIOUS_RUN, targets
+
+    def result(wall, cpu, load):
+        run = {"wall_s": wall, "cpu_s": cpu, "x_wta": wall / 6.0, "x_wta_cpu": cpu / 10.0, "mse_x100": 0.007,
+               "badpix_007": 0.0, "peak_rss_mib": 900.0, "rss_before_mib": 500.0, "estimated_peak_mib": 475.0}
+        wta = {**run, "wall_s": 6.0, "cpu_s": 10.0, "x_wta": 1.0, "x_wta_cpu": 1.0, "mse_x100": 0.66}
+        return {"load_average_start": [load, 0, 0], "cpu_count": 2,
+                "runs": {"plain WTA (reference)": wta, DEFAULT_RUN: run, PREVIOUS_RUN: dict(run)}}
+
+    verdicts = [row[2] for row in targets(result(4.8, 8.0, 0.1))]
+    assert verdicts == [True, True, True, True]
+    assert [row[2] for row in targets(result(9.6, 14.0, 0.1))][::2] == [False, False]
+    assert [row[2] for row in targets(result(9.6, 14.0, 8.0))][::2] == [None, None]  # crowded: CPU ratio 1.4

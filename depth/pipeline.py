@@ -665,7 +665,8 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
             from depth.estimation.zncc import blend_zncc, zncc_cost_volume
 
             c_zncc = zncc_cost_volume(views, disparities, zncc_views, config.zncc_radius, sigma,
-                                      "cubic" if shift_method == "cubic" else "phase", zncc_weights)
+                                      "cubic" if shift_method == "cubic" else "phase", zncc_weights,
+                                      _threads(config))
             return blend_zncc(volume, c_zncc, config.zncc_weight)
 
         evidence_volume = volume if config.uncertainty else None  # z_std_m's evidence: the paper's C_μ

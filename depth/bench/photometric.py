@@ -93,7 +93,7 @@ def lytro_check(path: Path, reference: Path | None = None) -> dict[str, Any]:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", DepthWarning)
             maps[name], _, diag = estimate(lf, preset("paper", **overrides), track_memory=False)
-        info[name] = {"time_s": diag["total_time_s"], "range_px": [diag["disp_min"], diag["disp_max"]],
+        info[name] = {"time_s": diag["total_time_s"], "cpu_s": diag["total_cpu_s"], "range_px": [diag["disp_min"], diag["disp_max"]],
                       "n_labels": diag["n_labels"], "range_source": diag["range_source"],
                       "excluded_views": diag.get("excluded_views", {}), "warnings": [str(w.message) for w in caught],
                       "photometric": diag.get("photometric")}
@@ -128,12 +128,14 @@ def _markdown(result: dict[str, Any]) -> str:
         lines += ["## Real Lytro scene 2067 (equal views, equal map?)", "",
                   "Agreement of each map with today's map (15 px border excluded):", ""]
         table = [[name, a["spearman"], a["median_abs_diff_px"], a["p95_abs_diff_px"], a["identical"],
-                  lytro["runs"][name]["time_s"], f"{lytro['runs'][name]['range_px'][0]:.2f}…"
+                  lytro["runs"][name]["time_s"], lytro["runs"][name]["cpu_s"],
+                  f"{lytro['runs'][name]['range_px'][0]:.2f}…"
                   f"{lytro['runs'][name]['range_px'][1]:.2f} ({lytro['runs'][name]['n_labels']})"]
                  for name, a in lytro["agreement_with_today"].items()]
         lines.append(markdown_table(["configuration", "Spearman ρ", "median |Δd| (px)", "95th pct |Δd| (px)",
-                                     "bit-identical", "time (s)", "range (labels)"], table, 4))
-        lines.append(f"Today's map here: {lytro['runs']['today']['time_s']:.1f} s.")
+                                     "bit-identical", "time (s)", "CPU (s)", "range (labels)"], table, 4))
+        lines.append(f"Today's map here: {lytro['runs']['today']['time_s']:.1f} s ({lytro['runs']['today']['cpu_s']:.1f} s "
+                     "of CPU, all threads; wall times are the loaded machine's).")
         if "new_vs_round1" in lytro:
             a = lytro["new_vs_round1"]
             lines.append(f"New default against the round-1 default (both with the swept range): Spearman "

@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 
 from depth.estimation.shift import PhaseShifter
+from depth.lightfield.strips import run_strips
 
 __all__ = ["zncc_cost_volume", "blend_zncc", "local_zncc", "CubicShifter", "keys_taps"]
 
@@ -96,8 +97,8 @@ def local_zncc(a: np.ndarray, b: np.ndarray, radius: int = 2, noise_sigma: float
 
 
 def zncc_cost_volume(views: np.ndarray, disparities: np.ndarray, offsets: Sequence[tuple[int, int]],
-                     radius: int = 2, noise_sigma: float = 0.0, shift_method: str = "cubic", view_weights: dict[tuple[int, int], float] | None = None
-                     ) -> np.ndarray:
+                     radius: int = 2, noise_sigma: float = 0.0, shift_method: str = "cubic",
+                     view_weights: dict[tuple[int, int], float] | None = None, threads: int = 1) -> np.ndarray:
     """C_ZNCC (L, H, W) float32 in [0, 1]: the mean over ``offsets`` of (1 - ZNCC) / 2 per label.
 
     ``views`` (U, V, H, W, 3) float32 in [0, 1]; ``disparities`` (L,) px.  ``shift_method``:
@@ -106,7 +107,9 @@ def zncc_cost_volume(views: np.ndarray, disparities: np.ndarray, offsets: Sequen
     other costs use (measured: cubic's fraction-dependent blur biases the ZNCC as much as it
     biases C_μ on clean views).  ``view_weights``
     ``{(du, dv): w}`` makes the mean over views a weighted one (the pipeline passes each view's
-    mean validity, so a lenslet camera's nearly blind corner views hardly count).
+    mean validity, so a lenslet camera's nearly blind corner views hardly count).  ``threads``:
+    labels are computed on that many threads (OpenCV and NumPy release the GIL; each label's
+    slice is summed over the views in the same order, so the result does not depend on it).
     """
     if shift_method not in ("phase", "cubic"):
         raise ValueError(f"ZNCC shift must be 'phase' or 'cubic', got {shift_method!r}")
@@ -123,18 +126,21 @@ def zncc_cost_volume(views: np.ndarray, disparities: np.ndarray, offsets: Sequen
     out = np.zeros((disparities.size, h, w), np.float32)
     max_shift = float(np.abs(disparities).max()) * max(uc, vc, 1) + 2.0
     inv_sd_a = (1.0 / np.sqrt(var_a)).astype(np.float32)
-    tmp, var_b, cov = (np.empty((h, w), np.float32) for _ in range(3))
     weights = {o: float((view_weights or {}).get(o, 1.0)) for o in offsets}
     total = sum(weights.values())
     if not total > 0:
         raise ValueError("zncc_cost_volume: the view weights sum to zero")
+    shifters = []
     for du, dv in offsets:
-        wv = np.float32(weights[(du, dv)])
-        if wv <= 0:
-            continue
-        image = _grey(views[uc + du, vc + dv])
-        shifter = PhaseShifter(image, max_shift) if shift_method == "phase" else CubicShifter(image, max_shift)
-        for k, d in enumerate(disparities):
+        if weights[(du, dv)] > 0:
+            image = _grey(views[uc + du, vc + dv])
+            shifters.append((du, dv, np.float32(weights[(du, dv)]),
+                             PhaseShifter(image, max_shift) if shift_method == "phase" else CubicShifter(image, max_shift)))
+
+    def label(k: int) -> None:  # one label's slice, all views (threads write disjoint slices)
+        d = float(disparities[k])
+        tmp = np.empty((h, w), np.float32)
+        for du, dv, wv, shifter in shifters:
             b = shifter.shift(-d * du, -d * dv)
             mu_b = _box(b, radius)
             np.multiply(b, b, out=tmp)
@@ -151,6 +157,8 @@ def zncc_cost_volume(views: np.ndarray, disparities: np.ndarray, offsets: Sequen
             if wv != 1.0:
                 cov *= wv
             out[k] += cov  # the (weighted) sum of ZNCC over views
+
+    run_strips(label, range(disparities.size), threads)
     # (1 - mean ZNCC) / 2, clipped against rounding (Cauchy-Schwarz bounds |ZNCC| by 1)
     np.clip(out, -total, total, out=out)
     out *= np.float32(-0.5 / total)

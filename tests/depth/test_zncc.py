@@ -37,6 +37,8 @@ def test_zncc_volume_finds_the_disparity_of_gained_views():
     assert vol.shape == (21, 48, 48) and 0.0 <= vol.min() and vol.max() <= 1.0
     best = labels[np.argmin(vol[:, 8:-8, 8:-8], axis=0)]
     assert np.mean(np.abs(best - d) < 0.11) > 0.95
+    np.testing.assert_array_equal(vol, zncc_cost_volume(views, labels, offsets, radius=2, noise_sigma=0.003,
+                                                        threads=3))  # labels on threads: the same sums
     mixed = blend_zncc(np.full_like(vol, 0.02), vol, 0.5)
     assert mixed.dtype == np.float32 and np.argmin(mixed[:, 24, 24]) == np.argmin(vol[:, 24, 24])
     with pytest.raises(ValueError, match="weight"):

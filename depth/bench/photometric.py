@@ -40,7 +40,7 @@ __all__ = ["alternatives", "lytro_check", "TODAY", "main"]
 CASES = ("equal", "gain", "vignetted", "devignetted")
 #: The paper preset of main before issue 10, in this code's terms.
 TODAY = {"photometric": "none", "shift_method": "phase", "tau_from_noise": False, "sample_weights": False,
-         "noise_weights": False, "zncc_weight": 0.0, "range_min_pad_px": 0.08,
+         "noise_weights": False, "zncc_weight": 0.0, "range_min_pad_px": 0.08, "gc_cycles": 2,
          "hole_fill_mode": "raise", "exclude_bad_views": False}
 LYTRO_RANGE = {"disp_min": -1.0, "disp_max": 2.5, "n_labels": 36}
 #: The default of issue 10's first round (no ZNCC term), in this code's terms.

@@ -134,6 +134,7 @@ class DepthConfig:
     zncc_radius: int = 2  # its window half-width (px)
     zncc_view_step: int = 2  # ours, measured: ZNCC over the views whose offsets are multiples of this (1: all)
     zncc_min_views: int = 16  # ... unless that leaves fewer views than this: then all of them
+    zncc_min_size_px: int = 96  # ours, measured: no ZNCC term on smaller views (worse at 39-80 px)
     bilateral_diameter: int = 5  # ours
     bilateral_sigma_colour: float = 0.1  # ours
     bilateral_sigma_space: float = 2.0  # ours
@@ -206,6 +207,8 @@ class DepthConfig:
                      "zncc_view_step", "zncc_min_views"):
             if int(getattr(self, name)) < 1:
                 raise DepthError(f"DepthConfig.{name} must be >= 1, got {getattr(self, name)!r}")
+        if int(self.zncc_min_size_px) < 0:
+            raise DepthError(f"DepthConfig.zncc_min_size_px must be >= 0, got {self.zncc_min_size_px!r}")
         if self.view_radius is not None and self.view_radius < 1:
             raise DepthError(f"DepthConfig.view_radius must be >= 1 or None, got {self.view_radius!r}")
         if self.window_radius < 0:
@@ -410,7 +413,7 @@ def _cost_stage_bytes(lf: LightField, config: DepthConfig, n_labels: int, device
     # each CPU worker holds its own accumulators; the values (V) of every view (and the sample
     # weights) sit beside the views; C_μ1, C_μ2 and C_μ come back as numpy volumes
     per_view_planes = 1 + int(bool(config.sample_weights))
-    zncc_volumes = 2 if config.zncc_weight > 0 else 0  # C_ZNCC and the blend
+    zncc_volumes = 2 if config.zncc_weight > 0 and min(h, w) >= config.zncc_min_size_px else 0  # C_ZNCC, blend
     stage = (workers * plan.peak_bytes + (3 + zncc_volumes) * 4 * n_labels * h * w
              + per_view_planes * u * v * h * w * 4)
     return max(stage, later)
@@ -650,7 +653,9 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
         return out
 
     volume = timer.run("cost", cost)
-    if config.zncc_weight > 0:
+    use_zncc = config.zncc_weight > 0 and min(h, w) >= config.zncc_min_size_px
+    diagnostics["zncc"] = use_zncc
+    if use_zncc:
         zncc_views = [(du, dv) for du, dv in offsets if du % config.zncc_view_step == 0
                       and dv % config.zncc_view_step == 0]
         if len(zncc_views) < config.zncc_min_views:  # a 5x5 light field, the `fast` preset: all views

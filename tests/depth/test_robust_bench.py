@@ -31,7 +31,8 @@ def test_vignetted_views_stay_close_and_the_published_costs_do_not():
     mse_vign = run_method(vign, "paper")[1]["mse_x100"]
     published = run_method(vign, "paper", photometric="none", shift_method="phase", tau_from_noise=False,
                            zncc_weight=0.0)[1]
-    zncc_only = run_method(vign, "paper", photometric="none", shift_method="phase", tau_from_noise=False)[1]
+    zncc_only = run_method(vign, "paper", photometric="none", shift_method="phase", tau_from_noise=False,
+                           zncc_min_size_px=0)[1]  # 64² px views: below the default's size for the term
     assert mse_vign < 0.2 and mse_vign < 1.3 * mse_equal  # measured 0.129 and 0.131 (phase shift, small views)
     assert published["mse_x100"] > 10 * mse_vign  # blobs at the lowest label without the flat-field
     # the ZNCC term alone (no flat-field) is gain-invariant too: measured 0.125, the published costs 1.3

@@ -71,7 +71,8 @@ def test_pipeline_zncc_term_makes_unequal_views_match_without_flat_fielding():
             if (u, v) != (2, 2):
                 views[u, v] *= (0.55 + 0.25 * ((u + v) % 3) / 2 + 0.2 * xx * (v - 2) / 2)[..., None].astype(np.float32)
     lf = LightField(views=np.clip(views, 0, 1).astype(np.float32), metadata={})
-    common = dict(photometric="none", disp_min=-1.0, disp_max=1.0, n_labels=21, hole_filling=False, uncertainty=False)
+    common = dict(photometric="none", disp_min=-1.0, disp_max=1.0, n_labels=21, hole_filling=False, uncertainty=False,
+                  zncc_min_size_px=0)  # 64² px views: below the default's size for the term
     inner = (slice(12, -12), slice(12, -12))
     with_zncc, _, diag = estimate(lf, preset("paper", zncc_weight=1.0, **common), track_memory=False)
     without, _, _ = estimate(lf, preset("paper", zncc_weight=0.0, **common), track_memory=False)
@@ -79,5 +80,7 @@ def test_pipeline_zncc_term_makes_unequal_views_match_without_flat_fielding():
     err_without = np.sqrt(np.mean((without - d)[inner] ** 2))
     assert err_with < 0.05 and err_with < 0.5 * err_without
     assert "zncc" in diag["stages"] and diag["n_views_zncc"] == 24  # a 5x5 light field: every view
+    _, _, small = estimate(lf, preset("paper", **{**common, "zncc_min_size_px": 96}), track_memory=False)
+    assert small["zncc"] is False and "zncc" not in small["stages"]
     with pytest.raises(DepthError, match="zncc_weight"):
         preset("paper", zncc_weight=1.5)

@@ -28,9 +28,10 @@ import numpy as np
 
 from depth.estimation.metrics import disparity_metrics
 from depth.pipeline import DepthConfig, estimate
+from depth.lightfield.model import LightField
 from depth.synthetic.lightfield import LIGHTS, SynthConfig, synthesize_lightfield
 
-__all__ = ["VARIANTS", "LIGHTINGS", "run_benchmark", "texture_kept", "to_markdown", "main"]
+__all__ = ["VARIANTS", "LIGHTINGS", "RENDERERS", "DEFAULT_RENDERER", "render_scene", "run_benchmark", "texture_kept", "to_markdown", "main"]
 
 #: Lighting name -> SynthConfig overrides: the lights of :mod:`depth.synthetic.lightfield` (the depth
 #: benchmark's paired lighting: diffuse, directional, grazing, flash).
@@ -48,9 +49,56 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
 _METRICS = ("mse_x100", "badpix_007", "badpix_003", "wrinkle_fidelity")
 
 
+#: Scene renderers -> their lights: ``cases-tuned`` / ``cases-held-out`` are issue 10's
+#: paired-lighting benchmark (:func:`depth.bench.cases.make_scene`, camera ``vignetted`` of
+#: :class:`depth.synthetic.camera.CameraModel`, its tuned and held-out sets); ``lightfield`` the
+#: generator's own lights with its default camera; ``heldout`` the CGAN renderer's held-out variant
+#: (:func:`depth.synthetic.skin_images.render_lightfield`), which no parameter was chosen on.
+RENDERERS: dict[str, tuple[str, ...]] = {
+    "cases-tuned": ("diffuse", "grazing", "flash", "falloff"),
+    "cases-held-out": ("diffuse", "grazing", "flash", "falloff"),
+    "lightfield": tuple(LIGHTS),
+    "heldout": ("diffuse", "directional", "grazing", "flash"),
+}
+DEFAULT_RENDERER = "cases-tuned"
+
+
+def render_scene(renderer: str, size: int, seed: int, light: str) -> LightField:
+    """The (seed, light) scene of ``renderer`` (:data:`RENDERERS`), 9x9 views of ``size`` px."""
+    if renderer not in RENDERERS:
+        raise ValueError(f"renderer must be one of {sorted(RENDERERS)}, got {renderer!r}")
+    if light not in RENDERERS[renderer]:
+        raise ValueError(f"light {light!r} is not one of renderer {renderer}'s {RENDERERS[renderer]}")
+    if renderer.startswith("cases-"):
+        from depth.bench.cases import make_scene
+
+        return make_scene(renderer.removeprefix("cases-").replace("-", "_"), seed, "vignetted", light, size)
+    if renderer == "lightfield":
+        return synthesize_lightfield(SynthConfig(shape=(size, size), seed=seed, **LIGHTINGS[light]))
+    from depth.synthetic.skin_images import render_lightfield
+
+    return render_lightfield(seed, (size, size), kind=light, variant="heldout")
+
+
+def _with_weights(overrides: dict[str, Any], weights: str | None) -> dict[str, Any]:
+    """``overrides`` with the generator file ``weights`` passed to every CGAN-based method."""
+    if weights is None:
+        return overrides
+    out = dict(overrides)
+    for key in ("normalise", "guide"):
+        if out.get(key) in ("cgan", "fusion"):
+            out[f"{key}_options"] = {"weights": weights}
+    return out
+
+
 def run_benchmark(size: int = 160, seeds: Sequence[int] = (1, 2), variants: Sequence[str] = tuple(VARIANTS),
-                  lights: Sequence[str] = tuple(LIGHTINGS), progress: bool = True) -> dict[str, Any]:
-    """Every variant on every (seed, light) scene; returns a JSON-ready dict."""
+                  lights: Sequence[str] | None = None, progress: bool = True,
+                  renderer: str = DEFAULT_RENDERER, weights: str | None = None) -> dict[str, Any]:
+    """Every variant on every (seed, light) scene of ``renderer``; returns a JSON-ready dict.
+
+    ``lights`` default to the renderer's; ``weights``: a generator file instead of the bundled one.
+    """
+    lights = tuple(lights or RENDERERS[renderer])
     from depth.illumination.normalise import normalise_views
     from depth.illumination.shift_transfer import shift_transfer
 
@@ -63,12 +111,12 @@ def run_benchmark(size: int = 160, seeds: Sequence[int] = (1, 2), variants: Sequ
         bar = tqdm(total=len(scenes) * len(variants), desc="depth with illumination variants", unit="run")
     centres = []
     for seed, light in scenes:
-        lf = synthesize_lightfield(SynthConfig(shape=(size, size), seed=seed, **LIGHTINGS[light]))
+        lf = render_scene(renderer, size, seed, light)
         centres.append(lf.centre_view)
         for vid in variants:
             name, overrides = VARIANTS[vid]
             start = time.perf_counter()
-            disparity, _, _ = estimate(lf, DepthConfig(**overrides), track_memory=False)
+            disparity, _, _ = estimate(lf, DepthConfig(**_with_weights(overrides, weights)), track_memory=False)
             rows.append({"light": light, "seed": seed, "variant": name, **disparity_metrics(disparity, lf.ground_truth),
                          "time_s": time.perf_counter() - start})
             if bar is not None:
@@ -80,15 +128,19 @@ def run_benchmark(size: int = 160, seeds: Sequence[int] = (1, 2), variants: Sequ
                               for k in (*_METRICS, "time_s")} for name in (VARIANTS[v][0] for v in variants)}
                for light in lights}
     views = np.stack(centres)
-    transfer = ({m: shift_transfer(lambda v, m=m: normalise_views(v, m), views) for m in ("identity", "cgan", "fusion")}
+    options = {} if weights is None else {"weights": weights}
+    transfer = ({m: shift_transfer(lambda v, m=m: normalise_views(v, m, **(options if m != "identity" else {})), views)
+                 for m in ("identity", "cgan", "fusion")}
                 if size >= 48 else None)  # the estimate leaves out a 16-px border
-    texture = texture_kept(views)
-    return {"size_px": size, "seeds": list(seeds), "lights": {k: LIGHTINGS[k] for k in lights}, "rows": rows,
+    texture = texture_kept(views, weights=weights)
+    return {"size_px": size, "seeds": list(seeds), "renderer": renderer, "weights": weights,
+            "lights": {k: (LIGHTINGS[k] if renderer == "lightfield" else {"light": k}) for k in lights}, "rows": rows,
             "summary": summary, "texture_kept": texture,
             "shift_transfer_of_centre_views": transfer}
 
 
-def texture_kept(views: np.ndarray, methods: Sequence[str] = ("cgan", "fusion")) -> dict[str, dict[str, float]]:
+def texture_kept(views: np.ndarray, methods: Sequence[str] = ("cgan", "fusion"),
+                 weights: str | None = None) -> dict[str, dict[str, float]]:
     """How much of the views' own texture a method keeps: per band, the RMS spectral amplitude of
     the output over the input's (grey, whole view), and the correlation of their detail layers
     (image minus a Gaussian blur of sigma 2 px).  Shift transfer says whether texture moves with a
@@ -104,7 +156,7 @@ def texture_kept(views: np.ndarray, methods: Sequence[str] = ("cgan", "fusion"))
     spec_in = np.abs(np.fft.fft2(grey_in)) ** 2
     out = {}
     for m in methods:
-        grey = normalise_views(views, m).astype(np.float64).mean(-1)
+        grey = normalise_views(views, m, **({} if weights is None else {"weights": weights})).astype(np.float64).mean(-1)
         spec = np.abs(np.fft.fft2(grey)) ** 2
         entry = {f"amplitude {band_label(b)}": float(np.sqrt(spec[:, (radius >= b[0]) & (radius < b[1])].mean()
                                                              / spec_in[:, (radius >= b[0]) & (radius < b[1])].mean()))
@@ -120,8 +172,16 @@ def to_markdown(report: dict[str, Any]) -> str:
     """Per light, every variant's errors and its ratio to the matching alone; the shift transfer."""
     from depth.report import markdown_table
 
-    lines = [f"Scenes of the depth benchmark: 9x9 views of {report['size_px']} px, seeds {report['seeds']}, lights "
-             f"{list(report['lights'])} (SynthConfig overrides: {report['lights']}); metrics of depth.estimation.metrics, means over seeds; ratio = MSE of the variant / "
+    renderer = report.get("renderer", "lightfield")
+    source = {"lightfield": "depth.synthetic.lightfield (SynthConfig overrides: " + str(report['lights']) + ")",
+              "heldout": "the CGAN renderer's held-out variant (depth.synthetic.skin_images.render_lightfield, "
+                         "variant heldout, light kind forced per scene; no parameter was chosen on it)",
+              }.get(renderer, f"issue 10's paired-lighting benchmark, set {renderer.removeprefix('cases-')} "
+                              "(depth.bench.cases.make_scene, camera 'vignetted')")
+    if report.get("weights"):
+        source += f", generator {report['weights']}"
+    lines = [f"Scenes of {source}: 9x9 views of {report['size_px']} px, seeds {report['seeds']}, lights "
+             f"{list(report['lights'])}, camera depth.synthetic.camera.CameraModel; metrics of depth.estimation.metrics, means over seeds; ratio = MSE of the variant / "
              "MSE of the matching alone (the issue's bar: <= 1.05 under diffuse light, no worse under the others).", ""]
     for light, table in report["summary"].items():
         ref = table.get("matching alone", next(iter(table.values())))["mse_x100"]
@@ -151,7 +211,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--size", type=int, default=160, help="view size in px (depth benchmark: 160)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2], help="scene seeds (depth benchmark: 1 2)")
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
-    parser.add_argument("--lights", nargs="+", default=list(LIGHTINGS), choices=list(LIGHTINGS))
+    parser.add_argument("--lights", nargs="+", default=None, choices=sorted({k for v in RENDERERS.values() for k in v}),
+                        help="lights (default: all of the renderer's)")
+    parser.add_argument("--renderer", default=DEFAULT_RENDERER, choices=list(RENDERERS),
+                        help="scenes: issue 10's paired-lighting benchmark (tuned / held-out set), the light-field "
+                             "generator's own lights, or the CGAN renderer's held-out variant")
+    parser.add_argument("--weights", default=None, help="generator file (default: the bundled one)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--texture-only", action="store_true",
                         help="only measure how much of the centre views' texture the CGAN and the fusion keep")
@@ -164,24 +229,25 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     torch.set_num_threads(args.threads)
     if args.texture_only:
-        views = np.stack([synthesize_lightfield(SynthConfig(shape=(args.size, args.size), seed=seed,
-                                                            **LIGHTINGS[light])).centre_view
-                          for seed in args.seeds for light in args.lights])
-        report = {"size_px": args.size, "seeds": list(args.seeds), "lights": {k: LIGHTINGS[k] for k in args.lights},
-                  "texture_kept": texture_kept(views)}
+        lights = args.lights or RENDERERS[args.renderer]
+        views = np.stack([render_scene(args.renderer, args.size, seed, light).centre_view
+                          for seed in args.seeds for light in lights])
+        report = {"size_px": args.size, "seeds": list(args.seeds), "renderer": args.renderer, "lights": list(lights),
+                  "texture_kept": texture_kept(views, weights=args.weights)}
         tk = report["texture_kept"]
         cols = list(next(iter(tk.values())))
         from depth.report import markdown_table
 
         body = (f"Centre views of the depth benchmark's scenes ({args.size} px, seeds {list(args.seeds)}, lights "
-                f"{list(args.lights)}): output / input RMS spectral amplitude per band (cycles/px) and the correlation "
+                f"{list(lights)}, renderer {args.renderer}): output / input RMS spectral amplitude per band (cycles/px) and the correlation "
                 "of the detail layers (sigma 2 px) of output and input.\n\n"
                 + markdown_table(["method"] + cols, [[m] + [v[c] for c in cols] for m, v in tk.items()], digits=2))
         print(body)
         write_report(args.report, "How much of the light-field views' texture the CGAN keeps", body, report,
                      command=command_line("python -m depth.bench.normalise", argv))
         return 0
-    report = run_benchmark(args.size, args.seeds, args.variants, args.lights)
+    report = run_benchmark(args.size, args.seeds, args.variants, args.lights, renderer=args.renderer,
+                           weights=args.weights)
     body = to_markdown(report)
     print(body)
     write_report(args.report, "Illumination normalisation in the depth pipeline", body, report,

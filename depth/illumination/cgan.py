@@ -54,11 +54,19 @@ __all__ = [
 #: Identifies a generator file of this project.
 CHECKPOINT_FORMAT = "skin-palpation/pix2pix-generator"
 #: Version 1: the pix2pix U-Net (stride-2 / transposed convolutions); version 2: the
-#: shift-equivariant U-Net of this module.
-FILE_VERSION = 2
+#: shift-equivariant U-Net predicting the image; version 3: the same U-Net with the choice of
+#: head (``output``: a gain field or the image).
+FILE_VERSION = 3
 _FILE_VERSION = FILE_VERSION
+_READABLE_VERSIONS = (2, 3)
 
 _BINOMIAL5 = (1.0, 4.0, 6.0, 4.0, 1.0)
+#: What the generator's head predicts (:class:`GeneratorConfig` ``output``).
+OUTPUTS = ("gain", "image")
+_MAX_LOG_GAIN = 3.0  # |log gain| and |log exponent| stay below this (tanh-bounded)
+_GAIN_EPS = 1e-3
+_GAIN_HEAD_SCALE = 10.0
+_REFERENCE_MEAN = 0.5  # the gain head's input is exposure-normalised to this mean (about the references')
 
 
 class CGANWeightsError(ValueError):
@@ -75,6 +83,8 @@ class GeneratorConfig:
     max_width: int = 64
     depth: int = 4  # levels, the first at full resolution
     padding: str = "reflect"  # of the 3 x 3 convolutions: "reflect" or "circular"
+    output: str = "gain"  # "gain": a smooth gain/exponent field applied to the input; "image": the image itself
+    gain_smoothing: int = 1  # binomial (sigma 1 px) passes over the gain field ("gain" output)
 
     def __post_init__(self) -> None:
         if not 2 <= self.depth <= 7:
@@ -83,6 +93,12 @@ class GeneratorConfig:
             raise ValueError(f"GeneratorConfig widths invalid: base {self.base_width}, max {self.max_width}")
         if self.padding not in ("reflect", "circular"):
             raise ValueError(f"GeneratorConfig.padding must be 'reflect' or 'circular', got {self.padding!r}")
+        if self.output not in OUTPUTS:
+            raise ValueError(f"GeneratorConfig.output must be one of {OUTPUTS}, got {self.output!r}")
+        if self.output == "gain" and self.in_channels != self.out_channels:
+            raise ValueError("GeneratorConfig.output 'gain' needs in_channels == out_channels")
+        if not 0 <= self.gain_smoothing <= 8:
+            raise ValueError(f"GeneratorConfig.gain_smoothing must be in 0..8, got {self.gain_smoothing}")
 
     def widths(self) -> list[int]:
         return [min(self.base_width * 2**i, self.max_width) for i in range(self.depth)]
@@ -148,7 +164,8 @@ class UNetGenerator(nn.Module):
         self.ups = nn.ModuleList([_conv_block(w[i], w[i - 1], pad, norm=True) for i in reversed(range(1, config.depth))])
         self.decoders = nn.ModuleList([_conv_block(2 * w[i - 1], w[i - 1], pad, norm=True)
                                        for i in reversed(range(1, config.depth))])
-        self.head = nn.Conv2d(w[0], config.out_channels, 1)
+        head_channels = 2 * config.out_channels if config.output == "gain" else config.out_channels
+        self.head = nn.Conv2d(w[0], head_channels, 1)
 
     @property
     def multiple(self) -> int:
@@ -157,6 +174,7 @@ class UNetGenerator(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         mode = self.config.padding
+        inp = x
         skips = []
         for i, enc in enumerate(self.encoders):
             if i > 0:
@@ -168,7 +186,33 @@ class UNetGenerator(nn.Module):
             skip = skips.pop()
             x = up(blur_upsample(x, skip.shape[2:], mode))
             x = dec(torch.cat([x, skip], dim=1))
-        return torch.tanh(self.head(x))
+        if self.config.output == "image":
+            return torch.tanh(self.head(x))
+        return self._apply_gain(inp, self.head(x))
+
+    def _apply_gain(self, inp: torch.Tensor, fields: torch.Tensor) -> torch.Tensor:
+        """``exp(a) * (x_n + eps)^exp(b) - eps`` per channel, ``a``, ``b`` the smoothed, bounded fields.
+
+        ``x_n`` is the input in [0, 1] scaled to a mean of :data:`_REFERENCE_MEAN` per image (a
+        global exposure normalisation, which commutes with shifts).  The correction is a field of
+        gains and tone exponents, so the input's texture (and its parallax) passes through by
+        construction; the fields are smoothed by ``gain_smoothing`` binomial passes (sigma 1 px
+        each), so at 0.3 cycles/px they carry at most 17 % (one pass) of their own detail.  The
+        head's output is scaled by :data:`_GAIN_HEAD_SCALE` (a 10x learning rate for the fields,
+        which must reach log-gains of order 1) and its weights start at 0 (:func:`init_weights`):
+        the untrained generator returns ``x_n``.  Returned in [-1, 1] like the image head (unclipped).
+        """
+        c = self.config.out_channels
+        fields = fields * _GAIN_HEAD_SCALE
+        for _ in range(self.config.gain_smoothing):
+            pad = nn.functional.pad(fields, (2, 2, 2, 2), mode=_pad_mode(self.config.padding, fields.shape[2:]))
+            fields = nn.functional.conv2d(pad, _binomial_kernel(2 * c, 1.0, fields), groups=2 * c)
+        log_gain = _MAX_LOG_GAIN * torch.tanh(fields[:, :c] / _MAX_LOG_GAIN)
+        exponent = torch.exp(_MAX_LOG_GAIN * torch.tanh(fields[:, c:] / _MAX_LOG_GAIN))
+        x01 = ((inp + 1.0) * 0.5).clamp(0.0, 1.0)
+        x01 = x01 * (_REFERENCE_MEAN / x01.mean(dim=(1, 2, 3), keepdim=True).clamp_min(_GAIN_EPS))
+        out01 = torch.exp(log_gain) * (x01 + _GAIN_EPS) ** exponent - _GAIN_EPS
+        return out01 * 2.0 - 1.0
 
 
 class PatchDiscriminator(nn.Module):
@@ -193,7 +237,7 @@ class PatchDiscriminator(nn.Module):
 
 
 def init_weights(module: nn.Module, gain: float = 0.02) -> None:
-    """pix2pix initialisation: conv weights N(0, gain), BN weights N(1, gain), biases 0."""
+    """pix2pix initialisation: conv weights N(0, gain), BN weights N(1, gain), biases 0; a gain head's weights 0."""
     for m in module.modules():
         if isinstance(m, nn.Conv2d):
             nn.init.normal_(m.weight, 0.0, gain)
@@ -202,6 +246,9 @@ def init_weights(module: nn.Module, gain: float = 0.02) -> None:
         elif isinstance(m, nn.BatchNorm2d):
             nn.init.normal_(m.weight, 1.0, gain)
             nn.init.zeros_(m.bias)
+    for m in module.modules():  # a gain head starts as the identity (exposure-normalised input)
+        if isinstance(m, UNetGenerator) and m.config.output == "gain":
+            nn.init.zeros_(m.head.weight)
 
 
 def save_generator(generator: UNetGenerator, path: str | os.PathLike, extra: dict[str, Any] | None = None,
@@ -265,14 +312,16 @@ def load_generator(path: str | os.PathLike, expected: GeneratorConfig | None = N
     p = Path(path)
     payload = _read_payload(p)
     version = payload.get("version")
-    if version != FILE_VERSION:
+    if version not in _READABLE_VERSIONS:
         raise CGANWeightsError(
             f"{p}: generator file version {version!r} "
             + ("(the pix2pix U-Net with stride-2 and transposed convolutions, not shift-equivariant) "
                if version == 1 else "")
-            + f"is not supported; this version reads file version {FILE_VERSION}: retrain with palpate train-cgan")
+            + f"is not supported; this version reads file versions {_READABLE_VERSIONS}: retrain with palpate train-cgan")
     names = {f.name for f in fields(GeneratorConfig)}
     raw = payload.get("config")
+    if version == 2 and isinstance(raw, dict):  # version 2 had only the image head
+        raw = {**raw, "output": "image", "gain_smoothing": 0}
     if not isinstance(raw, dict) or set(raw) != names:
         raise CGANWeightsError(f"{p}: architecture config missing or of another version: {raw!r}")
     try:

@@ -484,7 +484,9 @@ def _model_card(config: TrainConfig, step: int, elapsed: float, data_s: float, h
     cfg.pop("out_dir")
     return {
         "model": "shift-equivariant U-Net generator of a pix2pix CGAN (depth.illumination.cgan.UNetGenerator, "
-                 "file version 2: blur-pool down-sampling, binomial up-sampling + 3x3 conv, reflect padding)",
+                 "file version 3: blur-pool down-sampling, binomial up-sampling + 3x3 conv, reflect padding; head: "
+                 + ("a smooth per-channel gain and tone-exponent field applied to the input"
+                    if config.generator.output == "gain" else "the image") + ")",
         "losses": {"gan": config.gan_weight, "l1": config.l1_weight, "equivariance": config.eq_weight,
                    "warp_consistency": config.warp_weight, "max_shift_px": config.max_shift_px},
         "generator_config": asdict(config.generator),

@@ -27,7 +27,10 @@ The image model (all in linear light until the camera's tone curve):
 normals, cast shadows (horizon test marched towards the light, softened over 2 um), the falloff
 ``1 / (1 + |x - x0|^2 / R^2)`` of a near light, Blinn-Phong sebum highlights
 ``k_s * oiliness * (n . H)^m`` (camera at zenith), a weak ambient term; then the camera: optics
-blur, vignetting ``1 - v r^2``, sensor noise, the tone curve (or none) and 8-bit quantisation.
+blur, then the light fields' own camera model (:func:`depth.synthetic.camera.apply_camera` for a
+random sub-aperture view of a 9x9 light field: its vignetting, exposure, Poisson-Gaussian noise,
+saturation, 8-bit quantisation; devignetted views in half the held-out images), then the tone
+curve (or none: linear, as the pipeline's views) and 8 bits.
 
 **Target (illumination-insensitive, texture-enhanced reference)**, the same in both variants: the
 skin under uniform frontal light, shading ``0.75 + 0.25 n_z``; creases darkened by their cavity
@@ -50,24 +53,25 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 from scipy import ndimage
 
 from depth.lightfield.image_io import IMAGE_SUFFIXES, read_rgb_image
+from depth.synthetic.camera import CameraModel
 from depth.synthetic.skin_model import SKIN_MODEL_VERSION, SkinParameters, SkinPatch, generate_skin
 
 __all__ = [
     "SKIN_IMAGES_VERSION", "SPLIT_SEEDS", "CONDITIONS", "VARIANTS", "LIGHT_KINDS", "Lighting", "SkinPair",
-    "PairFolderError", "sample_lighting", "scene_radiance", "camera", "skin_for_seed", "render_input",
-    "render_target", "make_pair", "make_pairs", "load_pair_folder", "split_seeds", "stack_pairs",
+    "PairFolderError", "sample_lighting", "scene_radiance", "camera_model", "camera", "skin_for_seed", "render_input",
+    "render_target", "render_lightfield", "make_pair", "make_pairs", "load_pair_folder", "split_seeds", "stack_pairs",
     "stack_neighbours", "describe_generator",
 ]
 
 #: Version of the image model; recorded in every model card.
-SKIN_IMAGES_VERSION = "2"
+SKIN_IMAGES_VERSION = "3"
 
 #: split -> (first seed, last seed + 1); disjoint ranges.
 SPLIT_SEEDS: dict[str, tuple[int, int]] = {
@@ -87,6 +91,8 @@ LIGHT_KINDS = ("directional", "grazing", "flash")
 _DIM_BRIGHT_SPLIT = 0.8
 _LOW_HIGH_SPLIT_DEG = 35.0
 _GAMMA = 1.0 / 2.2
+_VIEWS = 9  # the light field's views per axis (depth.synthetic.lightfield's default)
+_VIEW_RING = _VIEWS // 2
 
 
 class PairFolderError(ValueError):
@@ -118,6 +124,8 @@ class Lighting:
     fill_azimuth_rad: float = 0.0
     fill_elevation_rad: float = math.pi / 4
     variant: str = "train"
+    view_offset: tuple[int, int] = (0, 0)  # (du, dv) of the sub-aperture view in a 9x9 light field
+    devignetted: bool = False  # the view was divided by a (slightly wrong) white image, as decoders do
 
     @property
     def condition(self) -> tuple[str, str]:
@@ -163,9 +171,33 @@ def _check_variant(variant: str) -> None:
         raise ValueError(f"renderer variant must be one of {VARIANTS}, got {variant!r}")
 
 
-def sample_lighting(seed: int, variant: str = "train") -> Lighting:
-    """Random light and camera for ``seed`` and renderer ``variant``; the condition is ``seed % 4``."""
+def sample_lighting(seed: int, variant: str = "train", kind: str | None = None) -> Lighting:
+    """Random light and camera for ``seed`` and renderer ``variant``; the condition is ``seed % 4``.
+
+    ``kind`` forces the key light's kind (one of :data:`LIGHT_KINDS` or ``"diffuse"``, a soft
+    frontal light: key at the zenith, an equal fill, no sheen): for paired-lighting scenes of the
+    depth benchmark.  Everything else is drawn as without it.
+    """
     _check_variant(variant)
+    base = _sample_lighting(seed, variant)
+    if kind is None:
+        return base
+    if kind not in (*LIGHT_KINDS, "diffuse"):
+        raise ValueError(f"light kind must be one of {(*LIGHT_KINDS, 'diffuse')}, got {kind!r}")
+    rng = np.random.default_rng([int(seed), 19, int(variant == "heldout")])
+    if kind == "diffuse":
+        return replace(base, kind=kind, elevation_rad=math.pi / 2, specular=0.05, fill=1.0, ambient=0.25,
+                       falloff_radius=5.0, fill_elevation_rad=math.radians(float(rng.uniform(40.0, 70.0))))
+    lo, hi = {"directional": (20.0, 70.0), "grazing": (4.0, 12.0), "flash": (76.0, 88.0)}[kind]
+    light = replace(base, kind=kind, elevation_rad=math.radians(float(rng.uniform(lo, hi))))
+    if kind == "flash":
+        light = replace(light, specular=float(rng.uniform(0.8, 2.5)), shininess=float(rng.uniform(20.0, 120.0)),
+                        hotspot=(float(0.5 + rng.normal(0, 0.15)), float(0.5 + rng.normal(0, 0.15))),
+                        falloff_radius=float(rng.uniform(0.3, 0.9)))
+    return light
+
+
+def _sample_lighting(seed: int, variant: str) -> Lighting:
     held = variant == "heldout"
     rng = np.random.default_rng([int(seed), 7, int(held)])
     brightness, elevation = CONDITIONS[int(seed) % 4]
@@ -205,6 +237,8 @@ def sample_lighting(seed: int, variant: str = "train") -> Lighting:
         fill_azimuth_rad=float(azimuth + math.pi + rng.uniform(-1.0, 1.0)),
         fill_elevation_rad=math.radians(float(rng.uniform(20.0, 60.0))),
         variant=variant,
+        view_offset=(int(rng.integers(-_VIEW_RING, _VIEW_RING + 1)), int(rng.integers(-_VIEW_RING, _VIEW_RING + 1))),
+        devignetted=bool(rng.uniform() < 0.5) if held else False,
     )
 
 
@@ -284,30 +318,49 @@ def _disk_blur(image: np.ndarray, radius_px: float) -> np.ndarray:
     return np.stack([ndimage.convolve(image[..., c], kernel, mode="reflect") for c in range(image.shape[2])], axis=-1)
 
 
-def camera(radiance: np.ndarray, lighting: Lighting, seed: int, noise_seed: int | None = None) -> np.ndarray:
-    """The Lytro-grade camera: optics blur, vignetting, sensor noise, tone curve, 8 bits.
+def camera_model(lighting: Lighting, base: CameraModel | None = None) -> CameraModel:
+    """The :class:`depth.synthetic.camera.CameraModel` of ``lighting``'s view (the one camera model).
 
-    ``seed`` draws the vignetting centre (and the noise unless ``noise_seed`` is given: the
-    views of one light field share the vignetting but not the noise); returns float32
-    (H, W, 3) in [0, 1].
+    The light-field camera's defaults (pixel size, corner-view gain, exposure) with the renderer's
+    randomised field falloff (``vignetting``) and Poisson-Gaussian noise; decoded (devignetted)
+    views with a white-image residue in the held-out variant.
     """
-    rng = np.random.default_rng([int(seed), 11])
-    rows, cols = radiance.shape[:2]
-    yy, xx = np.mgrid[0:rows, 0:cols] / np.array([rows, cols]).reshape(2, 1, 1)
+    return replace(base or CameraModel(), field_falloff=min(float(lighting.vignetting), 0.9),
+                   noise_gain=float(lighting.noise_gain), noise_floor=float(lighting.read_noise),
+                   devignetted=bool(lighting.devignetted))
+
+
+def camera(radiance: np.ndarray, lighting: Lighting, seed: int, noise_seed: int | None = None,
+           camera_base: CameraModel | None = None, n_views: int = _VIEWS) -> np.ndarray:
+    """The Lytro camera of the light fields: optics blur, then :func:`depth.synthetic.camera.apply_camera`.
+
+    Optics blur (Gaussian, or a defocus disk in the held-out variant); then the light-field camera
+    model of :func:`camera_model` for the sub-aperture view ``lighting.view_offset`` of a 9x9 light
+    field (its vignetting, exposure, Poisson-Gaussian noise, saturation at full scale, optional
+    devignetting, 8-bit quantisation) - the same function the depth benchmark's light fields go
+    through, so the generator is trained on the views the pipeline feeds it; then the tone curve
+    (``lighting.tone``; ``linear`` is what the pipeline's views are) and 8 bits again.  The
+    held-out variant adds spatially correlated (demosaicing-like) noise before the camera.
+    ``seed`` seeds the camera's random numbers unless ``noise_seed`` is given (the views of one
+    light field share the vignetting but not the noise); ``camera_base`` / ``n_views``: the light
+    field's camera and size (default: the light fields' defaults); returns float32 (H, W, 3) in [0, 1].
+    """
+    from depth.synthetic.camera import apply_camera
+
+    rng = np.random.default_rng([int(seed if noise_seed is None else noise_seed), 11])
     if lighting.blur_kind == "disk":
         out = _disk_blur(radiance, lighting.blur_px)
     else:
         out = ndimage.gaussian_filter(radiance, sigma=(lighting.blur_px, lighting.blur_px, 0), mode="reflect")
-    cy, cx = 0.5 + rng.normal(0, 0.08), 0.5 + rng.normal(0, 0.08)
-    r2 = ((yy - cy) ** 2 + (xx - cx) ** 2) / 0.5
-    out = out * np.clip(1.0 - lighting.vignetting * r2, 0.05, 1.0)[..., None]
-    noise_rng = rng if noise_seed is None else np.random.default_rng([int(noise_seed), 13])
-    noise = noise_rng.standard_normal(out.shape)
-    if lighting.noise_corr_px > 0:  # demosaicing-like: correlated over neighbours, same variance
-        noise = ndimage.gaussian_filter(noise, (lighting.noise_corr_px, lighting.noise_corr_px, 0))
+    if lighting.noise_corr_px > 0:  # demosaicing-like: correlated over neighbours
+        noise = ndimage.gaussian_filter(rng.standard_normal(out.shape), (lighting.noise_corr_px, lighting.noise_corr_px, 0))
         noise /= max(float(noise.std()), 1e-12)
-    noisy = out + noise * np.sqrt(lighting.noise_gain * np.clip(out, 0, None) + lighting.read_noise**2)
-    return (np.round(_tone(noisy, lighting.tone) * 255.0) / 255.0).astype(np.float32)
+        out = out + noise * np.sqrt(lighting.noise_gain * np.clip(out, 0, None) + lighting.read_noise**2)
+    du, dv = lighting.view_offset
+    linear = apply_camera(np.clip(out, 0.0, None), camera_model(lighting, camera_base), n_views, du, dv, rng)
+    if lighting.tone == "linear":
+        return linear.astype(np.float32)
+    return (np.round(_tone(linear, lighting.tone) * 255.0) / 255.0).astype(np.float32)
 
 
 def render_input(patch: SkinPatch, lighting: Lighting, seed: int) -> np.ndarray:
@@ -411,6 +464,50 @@ def make_pair(seed: int, shape: tuple[int, int] = (128, 128), variant: str = "tr
         flow = full_flow[crop].astype(np.float32)
     return SkinPair(input=camera(radiance, lighting, seed)[crop], target=render_target(patch)[crop],
                     seed=int(seed), lighting=lighting, name=f"seed{seed}", neighbour=neighbour, flow=flow)
+
+
+def render_lightfield(seed: int, shape: tuple[int, int] = (96, 96), kind: str | None = None,
+                      variant: str = "heldout", n_views: int = 9, supersample: int = 2,
+                      camera_base: CameraModel | None = None) -> "LightField":
+    """A light field of this renderer (``variant``, default the held-out one) with its true disparity.
+
+    The skin patch and lighting of ``seed`` (the light's ``kind`` forced when given, see
+    :func:`sample_lighting`), rendered on a grid ``supersample`` times finer than the views at
+    the light-field camera's pixel size, warped into ``n_views`` x ``n_views`` views by the true
+    disparity (:func:`depth.synthetic.lightfield.warp_view`, HCI convention), area-downsampled,
+    then this renderer's optics and the light-field camera (:func:`camera`, linear 8-bit views,
+    each view with its own vignetting position and noise).  The ground truth is the centre view's
+    disparity (px); the metadata carry the optical scale only.  The depth benchmark's evaluation
+    of the CGAN chain on the held-out renderer (``python -m depth.bench.normalise --renderer
+    heldout``) uses it.
+    """
+    import cv2
+
+    from depth.lightfield.model import LightField
+    from depth.synthetic.lightfield import disparity_from_height, warp_view
+
+    _check_variant(variant)
+    cam = camera_base or CameraModel()
+    rows, cols = shape
+    s = int(supersample)
+    params, _ = _skin_parameters(seed, variant)
+    patch = generate_skin((rows * s, cols * s), cam.spacing_m / s, int(seed), params)
+    lighting = replace(sample_lighting(seed, variant, kind), tone="linear", blur_px=0.0 if variant == "train" else 0.5)
+    radiance = scene_radiance(patch, lighting).astype(np.float32)
+    disp_out = disparity_from_height(patch.height_m, cam.depth_per_disparity_m)
+    centre = n_views // 2
+    views = np.empty((n_views, n_views, rows, cols, 3), dtype=np.float32)
+    for u in range(n_views):
+        for v in range(n_views):
+            view = warp_view(radiance, disp_out * s, u - centre, v - centre)
+            if s > 1:
+                view = cv2.resize(view, (cols, rows), interpolation=cv2.INTER_AREA)
+            views[u, v] = camera(view.astype(np.float64), replace(lighting, view_offset=(u - centre, v - centre)), seed,
+                                 noise_seed=int(seed) * 1000 + u * n_views + v, camera_base=cam, n_views=n_views)
+    truth = disp_out.reshape(rows, s, cols, s).mean(axis=(1, 3)).astype(np.float32)
+    meta = {"source": "depth.synthetic.skin_images.render_lightfield", **cam.metadata(), "light": lighting.kind,
+            "renderer_variant": variant, "seed": int(seed)}
+    return LightField(views=np.round(views * 255.0).astype(np.uint8), metadata=meta, ground_truth=truth)
 
 
 def make_pairs(seeds: range | list[int], shape: tuple[int, int] = (128, 128), progress: bool = False,

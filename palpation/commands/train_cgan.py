@@ -35,6 +35,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--base-width", type=int, default=16)
     parser.add_argument("--max-width", type=int, default=64)
     parser.add_argument("--depth", type=int, default=4, help="U-Net levels (the first at full resolution)")
+    parser.add_argument("--output", choices=("gain", "image"), default="gain",
+                        help="what the generator predicts: a smooth gain/tone field applied to the input (default; "
+                             "keeps the input's texture and parallax) or the image itself (the paper's pix2pix)")
+    parser.add_argument("--gain-smoothing", type=int, default=1,
+                        help="binomial passes (sigma 1 px each) smoothing the gain field")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1,
                         help="torch threads (default 1: on a shared 2-core machine 2 threads ran 6x slower)")
@@ -56,7 +61,8 @@ def run(args: argparse.Namespace) -> int:
         l1_weight=args.l1_weight, gan_weight=args.gan_weight, eq_weight=args.eq_weight, warp_weight=args.warp_weight,
         eval_size=args.eval_size, lr=args.lr, seed=args.seed, threads=args.threads, resume=args.resume,
         progress=not args.quiet,
-        generator=GeneratorConfig(base_width=args.base_width, max_width=args.max_width, depth=args.depth),
+        generator=GeneratorConfig(base_width=args.base_width, max_width=args.max_width, depth=args.depth,
+                                  output=args.output, gain_smoothing=args.gain_smoothing),
     )
 
     def log(line: str) -> None:

@@ -200,3 +200,41 @@ def test_fourier_shift_warp_and_equivariance_loss(rng):
     sx = torch_fourier_shift(x, dy, dx)
     assert float(equivariance_loss(sx, x, dy, dx)) < 1e-9
     assert float(equivariance_loss(x, x, dy, dx)) > 1e-3
+
+
+def test_gain_head_starts_as_the_input_and_keeps_its_texture(rng):
+    """The default head predicts a smooth gain / tone-exponent field applied to the input: at the
+    pix2pix initialisation it passes the input; with any weights the output's fine detail is the
+    input's, scaled (a perturbed head changes brightness, not texture)."""
+    from scipy import ndimage
+
+    views = stack_pairs(make_pairs(split_seeds("val", 2), (48, 48)))[0]
+    g = _tiny_model()
+    assert g.config.output == "gain"
+    start = run_generator(g, views)  # the exposure-normalised input
+    assert np.abs(start / start.mean(axis=(1, 2, 3), keepdims=True) - views / views.mean(axis=(1, 2, 3), keepdims=True)).max() < 0.02
+    with torch.no_grad():
+        g.head.bias.copy_(torch.tensor([0.03, -0.03, 0.02, -0.04, 0.01, 0.03]))  # x10: gains 0.7-1.3, exponents 0.7-1.3
+        g.head.weight.normal_(0.0, 0.01, generator=torch.Generator().manual_seed(1))
+    out = run_generator(g, views).astype(np.float64)
+    detail = lambda a: a - ndimage.gaussian_filter(a, (0, 2, 2, 0))  # noqa: E731
+    corr = np.corrcoef(detail(out)[:, 4:-4, 4:-4].ravel(), detail(views.astype(np.float64))[:, 4:-4, 4:-4].ravel())[0, 1]
+    assert np.abs(out - start).mean() > 0.03 and corr > 0.9, corr
+    image_head = UNetGenerator(GeneratorConfig(base_width=4, max_width=8, depth=3, output="image"))
+    assert image_head.head.out_channels == 3 and g.head.out_channels == 6
+    with pytest.raises(ValueError, match="output"):
+        GeneratorConfig(output="shading")
+
+
+def test_version_2_files_load_as_the_image_head_and_version_1_is_refused(tmp_path):
+    g = UNetGenerator(GeneratorConfig(base_width=4, max_width=8, depth=3, output="image"))
+    init_weights(g)
+    save_generator(g, tmp_path / "g.pt")
+    payload = torch.load(tmp_path / "g.pt", weights_only=True)
+    payload["version"] = 2  # version 2 had no output / gain_smoothing fields: the image head
+    payload["config"] = {k: v for k, v in payload["config"].items() if k not in ("output", "gain_smoothing")}
+    torch.save(payload, tmp_path / "v2.pt")
+    loaded = load_generator(tmp_path / "v2.pt")
+    assert loaded.config.output == "image"
+    x = np.random.default_rng(0).uniform(0, 1, (1, 32, 32, 3)).astype(np.float32)
+    assert np.allclose(run_generator(loaded, x), run_generator(g.eval(), x), atol=2e-3)  # float16 storage

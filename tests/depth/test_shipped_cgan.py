@@ -19,7 +19,7 @@ def test_bundled_weights_load_and_have_a_model_card():
     path = default_weights_path()
     assert path.stat().st_size < 5 * 1024**2
     g = load_generator(path)
-    assert isinstance(g.config, GeneratorConfig) and FILE_VERSION == 2
+    assert isinstance(g.config, GeneratorConfig) and FILE_VERSION == 3
     card = json.loads(asset_path("cgan", "model_card.json").read_text())
     for key in ("generator_config", "data", "losses", "steps_done", "train_time_s", "final_losses", "best_validation",
                 "test"):

@@ -102,3 +102,40 @@ def test_neighbour_view_is_the_input_warped_by_its_flow():
 
     assert err(_warp(p.input, p.flow)) < 0.8 * err(p.input)
     assert err(_warp(p.input, p.flow)) < err(_warp(p.input, -p.flow))
+
+
+def test_views_go_through_the_light_field_camera_model():
+    """The CGAN renderer's camera is depth.synthetic.camera's: per-view vignetting of a 9x9 light field,
+    saturation at full scale, 8-bit levels; the pipeline's views are linear, so are half the inputs."""
+    from dataclasses import replace
+
+    from depth.synthetic.camera import CameraModel, view_vignetting
+    from depth.synthetic.skin_images import camera, camera_model, sample_lighting
+
+    light = replace(sample_lighting(3), tone="linear", blur_px=0.3, noise_gain=0.0, read_noise=0.0, vignetting=0.25)
+    flat = np.full((32, 32, 3), 0.5)
+    centre = camera(flat, replace(light, view_offset=(0, 0)), 3)
+    corner = camera(flat, replace(light, view_offset=(4, 4)), 3)
+    cam = camera_model(light)
+    assert isinstance(cam, CameraModel) and cam.field_falloff == 0.25
+    expect = 0.5 * cam.exposure * view_vignetting(cam, 9, (32, 32), 4, 4)
+    assert np.abs(corner[..., 0] - expect).max() <= 0.5 / 255 + 1e-6  # the light field's vignetting, 8 bits
+    assert corner.mean() < 0.6 * centre.mean()  # a corner view is about half as bright
+    assert np.all(np.round(centre * 255) == centre * 255)
+    assert camera(np.full((8, 8, 3), 3.0), light, 3).max() == 1.0  # saturates at full scale
+
+
+def test_held_out_light_field_has_parallax_truth_and_forced_light_kinds():
+    from depth.synthetic.skin_images import render_lightfield, sample_lighting
+
+    assert sample_lighting(5, "heldout", kind="grazing").kind == "grazing"
+    assert np.degrees(sample_lighting(5, "heldout", kind="flash").elevation_rad) > 75
+    assert sample_lighting(5, "heldout", kind=None) == sample_lighting(5, "heldout")
+    with pytest.raises(ValueError, match="kind"):
+        sample_lighting(5, kind="sun")
+    lf = render_lightfield(2, (24, 24), kind="grazing", n_views=3, supersample=1)
+    again = render_lightfield(2, (24, 24), kind="grazing", n_views=3, supersample=1)
+    assert lf.views.shape == (3, 3, 24, 24, 3) and np.array_equal(lf.views, again.views)
+    assert lf.ground_truth.shape == (24, 24) and np.ptp(lf.ground_truth) > 0.01
+    assert "disp_min" not in lf.metadata and lf.metadata["renderer_variant"] == "heldout"
+    assert not np.array_equal(lf.views[0, 0], lf.views[2, 2])

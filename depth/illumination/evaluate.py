@@ -64,6 +64,7 @@ BASELINE_GRIDS: dict[str, dict[str, tuple]] = {
     "Zuiderveld (CLAHE)": {"clip_limit": (0.5, 1.0, 2.0, 4.0), "tiles": (2, 4, 8)},
 }
 _FUSION_GRID = (0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
+_DETAIL_GRID = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)  # the CGAN's share in the detail band of the fusion
 
 
 def _baseline_functions() -> dict[str, Callable[..., np.ndarray]]:
@@ -74,19 +75,23 @@ def _baseline_functions() -> dict[str, Callable[..., np.ndarray]]:
 
 
 def method_functions(weights: str | os.PathLike | None = None, fusion_weight: float | None = None,
-                     baseline_params: dict[str, dict[str, Any]] | None = None
-                     ) -> dict[str, Callable[[np.ndarray], np.ndarray]]:
+                     baseline_params: dict[str, dict[str, Any]] | None = None,
+                     fusion_detail_weight: float | None = None) -> dict[str, Callable[[np.ndarray], np.ndarray]]:
     """Row label -> function (N, H, W, 3) -> (N, H, W, 3) for :data:`TABLE_METHODS`.
 
     Test images are independent, so CIDRE runs per image (``shared=False``); the CGAN and the
     reflectance of the fusion are computed once and shared with their own rows.
-    ``baseline_params``: keyword options per baseline (from :func:`tune_baselines`).
+    ``baseline_params``: keyword options per baseline (from :func:`tune_baselines`);
+    ``fusion_weight`` / ``fusion_detail_weight``: the fusion's CGAN shares in the smooth and the
+    detail band (defaults: the module constants of :mod:`depth.illumination.fusion`; a given
+    ``fusion_weight`` without a detail weight means the same share in both bands).
     """
     from depth.illumination.cgan import cgan_views
     from depth.illumination.decomposition import reflectance_views
-    from depth.illumination.fusion import DEFAULT_FUSION_WEIGHT, fuse
+    from depth.illumination.fusion import DEFAULT_DETAIL_WEIGHT, DEFAULT_FUSION_WEIGHT, fuse
 
     w = DEFAULT_FUSION_WEIGHT if fusion_weight is None else fusion_weight
+    wd = DEFAULT_DETAIL_WEIGHT if fusion_weight is None and fusion_detail_weight is None else fusion_detail_weight
     params = baseline_params or {}
     cache: dict[tuple[str, int], np.ndarray] = {}
 
@@ -107,7 +112,7 @@ def method_functions(weights: str | os.PathLike | None = None, fusion_weight: fl
         funcs[label] = (lambda fn, opts: (lambda v: fn(v, **opts)))(base[label], dict(params.get(label, {})))
     funcs["reflectance (Eq. 3)"] = refl
     funcs["CGAN"] = cgan
-    funcs["CGAN + reflectance (fusion)"] = lambda v: fuse(cgan(v), refl(v), w)
+    funcs["CGAN + reflectance (fusion)"] = lambda v: fuse(cgan(v), refl(v), w, wd)
     return funcs
 
 
@@ -144,10 +149,11 @@ def tune_baselines(n_val: int = 16, shape: tuple[int, int] = (96, 96), weights: 
         params[label] = best[1]
         scores[label] = {"best_fitted_psnr": best[0], "grid": [{"fitted_psnr": s, **o} for s, o in results]}
     g, r = cgan_views(inputs, weights=weights), reflectance_views(inputs)
-    by_weight = {w: score(fuse(g, r, w)) for w in _FUSION_GRID}
-    best_w = max(by_weight, key=by_weight.get)
-    return {"params": params, "fusion_weight": best_w, "scores": scores,
-            "fusion_fitted_psnr_by_weight": by_weight, "n_val": n_val, "shape": list(shape)}
+    by_weight = {(w, wd): score(fuse(g, r, w, wd)) for w in _FUSION_GRID for wd in _DETAIL_GRID}
+    best_w, best_wd = max(by_weight, key=by_weight.get)
+    return {"params": params, "fusion_weight": best_w, "fusion_detail_weight": best_wd, "scores": scores,
+            "fusion_fitted_psnr_by_weight": {f"{w}/{wd}": v for (w, wd), v in by_weight.items()},
+            "n_val": n_val, "shape": list(shape)}
 
 
 def _summary(values: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, float]:
@@ -157,7 +163,7 @@ def _summary(values: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, float
 def evaluate_methods(n_test: int = 32, shape: tuple[int, int] = (96, 96), weights: str | os.PathLike | None = None,
                      fusion_weight: float | None = None, baseline_params: dict[str, dict[str, Any]] | None = None,
                      consistency_rows: int = 4, transfer_images: int = 8, progress: bool = True,
-                     variant: str = "heldout") -> dict[str, Any]:
+                     variant: str = "heldout", fusion_detail_weight: float | None = None) -> dict[str, Any]:
     """Table 1 on ``n_test`` test pairs of renderer ``variant`` (default: the held-out one)."""
     from depth.illumination.shift_transfer import shift_transfer
     from depth.illumination.view_consistency import parallax_transfer, synthetic_view_row
@@ -168,7 +174,7 @@ def evaluate_methods(n_test: int = 32, shape: tuple[int, int] = (96, 96), weight
     pairs = make_pairs(split_seeds("test", n_test), shape, progress=progress, variant=variant)
     inputs, refs = stack_pairs(pairs)
     conditions = np.array([CONDITIONS.index(p.condition) for p in pairs])
-    funcs = method_functions(weights, fusion_weight, baseline_params)
+    funcs = method_functions(weights, fusion_weight, baseline_params, fusion_detail_weight)
     rows = [synthetic_view_row(s, variant=variant) for s in split_seeds("test", consistency_rows, offset=n_test)]
     table: dict[str, Any] = {}
     outputs: dict[str, np.ndarray] = {}
@@ -204,7 +210,8 @@ def evaluate_methods(n_test: int = 32, shape: tuple[int, int] = (96, 96), weight
         "variant": variant, "n": len(pairs), "shape": list(shape), "seeds": [pairs[0].seed, pairs[-1].seed],
         "table": table, "gains_of_fusion": gains, "shift_transfer": transfer, "parallax_transfer": parallax,
         "consistency_rows": consistency_rows, "seconds_per_image": timing, "paper": PAPER,
-        "fusion_weight": fusion_weight, "baseline_params": baseline_params or {},
+        "fusion_weight": fusion_weight, "fusion_detail_weight": fusion_detail_weight,
+        "baseline_params": baseline_params or {},
         "elapsed_s": time.perf_counter() - t0,
         "_examples": {"inputs": inputs, "refs": refs, "outputs": outputs, "conditions": conditions},
     }
@@ -289,7 +296,8 @@ def write_table_report(results: list[dict[str, Any]], tuning: dict[str, Any] | N
     body = []
     if tuning:
         body += ["Baseline parameters and the fusion weight, chosen on validation seeds of the training renderer "
-                 f"({tuning['n_val']} pairs, fitted PSNR): {tuning['params']}, fusion weight {tuning['fusion_weight']}.", ""]
+                 f"({tuning['n_val']} pairs, fitted PSNR): {tuning['params']}, fusion weight {tuning['fusion_weight']} "
+                 f"(smooth band), {tuning.get('fusion_detail_weight')} (detail band, sigma 2 px).", ""]
     for res in results:
         body += [f"## {res['variant']} renderer", "", format_markdown(res)]
     figure = path_md.with_name(path_md.stem + "_fig9.png")

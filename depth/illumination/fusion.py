@@ -23,10 +23,14 @@ import numpy as np
 from depth.illumination.cgan import cgan_views
 from depth.illumination.decomposition import check_views, reflectance_views
 
-__all__ = ["DEFAULT_FUSION_WEIGHT", "match_moments", "fuse", "fusion_views"]
+__all__ = ["DEFAULT_FUSION_WEIGHT", "DEFAULT_DETAIL_WEIGHT", "SPLIT_SIGMA_PX", "match_moments", "fuse", "fusion_views"]
 
 #: CGAN weight w of the fusion (validation-chosen; see module docstring).
-DEFAULT_FUSION_WEIGHT = 0.8
+DEFAULT_FUSION_WEIGHT = 1.0
+#: CGAN weight in the detail band (None: the same as :data:`DEFAULT_FUSION_WEIGHT`; validation-chosen).
+DEFAULT_DETAIL_WEIGHT: float | None = None
+#: Gaussian sigma (px) splitting the smooth and the detail band of the per-band fusion.
+SPLIT_SIGMA_PX = 2.0
 
 
 def match_moments(image: np.ndarray, like: np.ndarray) -> np.ndarray:
@@ -37,19 +41,35 @@ def match_moments(image: np.ndarray, like: np.ndarray) -> np.ndarray:
     return (image - mu_i) * (sd_l / np.maximum(sd_i, 1e-6)) + mu_l
 
 
-def fuse(cgan_out: np.ndarray, reflectance: np.ndarray, weight: float = DEFAULT_FUSION_WEIGHT) -> np.ndarray:
-    """``w * cgan_out + (1 - w) * match_moments(reflectance, cgan_out)``, clipped to [0, 1]."""
-    if not 0.0 <= weight <= 1.0:
-        raise ValueError(f"fusion weight must lie in [0, 1], got {weight!r}")
+def fuse(cgan_out: np.ndarray, reflectance: np.ndarray, weight: float = DEFAULT_FUSION_WEIGHT,
+         detail_weight: float | None = None) -> np.ndarray:
+    """``w * cgan_out + (1 - w) * match_moments(reflectance, cgan_out)``, clipped to [0, 1].
+
+    ``detail_weight`` (default: ``weight``): the CGAN's share in the detail band (the image minus
+    its Gaussian blur of :data:`SPLIT_SIGMA_PX`), ``weight`` then being its share in the smooth
+    band - a per-band fusion rule (both chosen on validation by ``palpate eval-illumination``).
+    """
+    for name, value in (("weight", weight), ("detail_weight", weight if detail_weight is None else detail_weight)):
+        if not 0.0 <= value <= 1.0:
+            raise ValueError(f"fusion {name} must lie in [0, 1], got {value!r}")
     if cgan_out.shape != reflectance.shape:
         raise ValueError(f"fusion inputs differ in shape: {cgan_out.shape} vs {reflectance.shape}")
-    fused = weight * cgan_out + (1.0 - weight) * match_moments(reflectance, cgan_out)
+    other = match_moments(reflectance, cgan_out)
+    fused = weight * cgan_out + (1.0 - weight) * other
+    if detail_weight is not None and detail_weight != weight:
+        from scipy import ndimage
+
+        def detail(a: np.ndarray) -> np.ndarray:
+            return a - ndimage.gaussian_filter(a, (0, SPLIT_SIGMA_PX, SPLIT_SIGMA_PX, 0), mode="reflect")
+
+        fused = fused + (detail_weight - weight) * (detail(cgan_out) - detail(other))
     return np.clip(fused, 0.0, 1.0).astype(np.float32)
 
 
 def fusion_views(views: np.ndarray, weight: float = DEFAULT_FUSION_WEIGHT,
                  weights: str | os.PathLike | None = None, batch_size: int = 8,
-                 decomposition: dict[str, Any] | None = None, **_: Any) -> np.ndarray:
+                 decomposition: dict[str, Any] | None = None, detail_weight: float | None = DEFAULT_DETAIL_WEIGHT,
+                 **_: Any) -> np.ndarray:
     """The ``"fusion"`` method of :mod:`depth.illumination.normalise` (the project's default).
 
     ``weight`` is the CGAN's share w; ``weights`` a generator file (default: the bundled one);
@@ -58,4 +78,4 @@ def fusion_views(views: np.ndarray, weight: float = DEFAULT_FUSION_WEIGHT,
     views = check_views(views)
     g = cgan_views(views, weights=weights, batch_size=batch_size)
     r = reflectance_views(views, **(decomposition or {}))
-    return fuse(g, r, weight)
+    return fuse(g, r, weight, detail_weight)

@@ -339,7 +339,8 @@ def camera(radiance: np.ndarray, lighting: Lighting, seed: int, noise_seed: int 
     field (its vignetting, exposure, Poisson-Gaussian noise, saturation at full scale, optional
     devignetting, 8-bit quantisation) - the same function the depth benchmark's light fields go
     through, so the generator is trained on the views the pipeline feeds it; then the tone curve
-    (``lighting.tone``; ``linear`` is what the pipeline's views are) and 8 bits again.  The
+    (``lighting.tone``; ``linear`` is what the pipeline's views are) and 8 bits again (so the
+    gamma-encoded half is quantised twice: coarser in the shadows than a camera's own encoding).  The
     held-out variant adds spatially correlated (demosaicing-like) noise before the camera.
     ``seed`` seeds the camera's random numbers unless ``noise_seed`` is given (the views of one
     light field share the vignetting but not the noise); ``camera_base`` / ``n_views``: the light

@@ -46,7 +46,9 @@ def run(args: argparse.Namespace) -> int:
     shape = (args.size, args.size)
     tuning = None if args.no_tune else tune_baselines(args.n_val, shape, weights=args.weights, progress=not args.quiet)
     weight = args.fusion_weight if args.fusion_weight is not None else (tuning or {}).get("fusion_weight")
+    detail_weight = None if args.fusion_weight is not None else (tuning or {}).get("fusion_detail_weight")
     results = [evaluate_methods(n_test=args.n_test, shape=shape, weights=args.weights, fusion_weight=weight,
+                                fusion_detail_weight=detail_weight,
                                 baseline_params=(tuning or {}).get("params"), consistency_rows=args.consistency_rows,
                                 progress=not args.quiet, variant=v) for v in args.variant]
     for res in results:

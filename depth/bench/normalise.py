@@ -2,9 +2,11 @@
 
 The paper (Sec. 3.1-3.2) feeds depth matching with CGAN-normalised views and uses the CGAN output
 as the guidance image of its cost-slice filtering.  This benchmark measures each use on its own
-(issue 11), on scenes of the depth benchmark's generator (seeds 1 and 2, every light of
-:data:`depth.synthetic.lightfield.LIGHTS`: diffuse, directional, grazing, flash), on top of the
-matching the default pipeline has (``DepthConfig()``):
+(issue 11), on top of the matching the default pipeline has (``DepthConfig()``, the robust matching
+of issue 10), on the scenes of ``--renderer`` (:data:`RENDERERS`): issue 10's paired-lighting
+benchmark with its realistic camera (``cases-tuned``, the default, and ``cases-held-out``), the
+light-field generator's own lights (``lightfield``), or the light fields of the CGAN renderer's
+held-out variant (``heldout``, :func:`depth.synthetic.skin_images.render_lightfield`):
 
 * ``matching alone`` - ``DepthConfig()``;
 * ``normalise=X`` - views normalised by ``X`` for matching (the guide follows them);
@@ -15,7 +17,8 @@ matching the default pipeline has (``DepthConfig()``):
 Also the band shift transfer of the CGAN and the fusion on centre views of these scenes.
 Writes a report (Markdown + JSON, via :func:`depth.report.write_report`)::
 
-    python -m depth.bench.normalise [--size 160] [--seeds 1 2] [--variants ...] [--lights ...] [--report FILE.md]
+    python -m depth.bench.normalise [--size 160] [--seeds 1 2] [--renderer cases-tuned] [--variants ...]
+        [--lights ...] [--weights FILE] [--report FILE.md]
 """
 
 from __future__ import annotations

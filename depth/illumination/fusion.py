@@ -8,9 +8,11 @@ brightness is reconciled; the reflectance ``exp(r)`` is about 1 on lit skin, far
 the references, so without ``M`` any ``w < 1`` would mostly shift the brightness.  With ``M``
 the reflectance contributes texture and no brightness change.
 
-The default weight :data:`DEFAULT_FUSION_WEIGHT` was chosen on the validation seeds of the training
-renderer (never the test seeds, never the held-out renderer) by ``palpate eval-illumination``
-(:func:`depth.illumination.evaluate.tune_baselines`); see ``assets/docs/reports/table1.md``.
+The default weights :data:`DEFAULT_FUSION_WEIGHT` (and :data:`DEFAULT_DETAIL_WEIGHT` of the per-band
+rule) were chosen on the validation seeds of the training renderer (never the test seeds, never the
+held-out renderer) by ``palpate eval-illumination`` (:func:`depth.illumination.evaluate.tune_baselines`);
+see ``assets/docs/reports/table1.md``.  For the shipped gain-field generator the validation optimum is
+w = 1.0 in both bands: the reflectance adds nothing, and the fusion equals the CGAN.
 """
 
 from __future__ import annotations

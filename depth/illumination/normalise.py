@@ -37,9 +37,9 @@ METHODS: dict[str, str] = {
 
 #: The method of :func:`normalise_views` / :func:`normalise_lightfield` (and ``palpate
 #: normalise``) when none is named: the paper's CGAN + reflectance fusion.  The depth pipeline
-#: does not use it by default (``DepthConfig.normalise`` is ``"identity"``): measured, the
-#: shift-equivariant generator keeps sub-pixel shifts but not the views' fine texture, and matching
-#: on its output is 1.8-5x worse (``assets/docs/illumination.md``, *Does the CGAN help depth?*).
+#: does not use it by default (``DepthConfig.normalise`` is ``"identity"``): measured on issue 10's
+#: paired-lighting scenes, matching on the gain-field generator's output is 1.3-3.9x worse than
+#: matching the views (``assets/docs/illumination.md``, *Does the CGAN help depth?*).
 DEFAULT_METHOD = "fusion"
 
 #: Options :func:`normalise_lightfield` adds (the caller's win).  CIDRE estimates one smooth

@@ -55,3 +55,47 @@ def test_tick_equals_the_reference_model_bit_for_bit(kind):
         assert stylus._x == x and stylus._v == v, f"tick {ticks}"
     assert ticks > 1000
     assert stylus.last_force_n.tolist() == force.tolist()
+
+
+@pytest.mark.parametrize("block", [1, 7])
+def test_tremor_blocks_and_odd_periods_keep_the_reference_bits(monkeypatch, block):
+    """The tremor is precomputed per block of ticks: any block length, and a tick of another
+    period in between (its row computed on its own), give the per-substep sines bit for bit."""
+    import devices.sim as sim
+
+    monkeypatch.setattr(sim, "_TREMOR_BLOCK", block)
+    stylus = open_sim("raster", lines=2, seed=5)
+    stylus.open()
+    reference = open_sim("raster", lines=2, seed=5)
+    x, v = list(stylus._x), list(stylus._v)
+    rng = np.random.default_rng(1)
+    for tick in range(60):
+        dt = stylus.period_s * (0.5 if tick in (20, 21, 40) else 1.0)
+        force = (rng.normal(size=3) * 0.3).tolist()
+        _reference_advance(reference, x, v, force, stylus.t_s, dt)
+        stylus._f = tuple(force)
+        stylus._advance(dt)
+        assert stylus._x == x and stylus._v == v, f"tick {tick}"
+
+
+def test_read_fills_every_field_of_the_device_state():
+    """read() builds DeviceState without its generated __init__: every field is set, the
+    defaults included (a field added to DeviceState gets its default here too), and the
+    state stays frozen."""
+    import dataclasses
+
+    from devices.base import DeviceState
+
+    stylus = open_sim("raster", lines=1, seed=2)
+    stylus.open()
+    stylus.write_force(np.zeros(3))
+    state = stylus.read()
+    assert type(state) is DeviceState
+    names = [f.name for f in dataclasses.fields(DeviceState)]
+    assert set(vars(state)) == set(names)
+    expected = DeviceState(stylus.t_s, np.array(stylus._out), None)
+    for name in names:
+        got, want = getattr(state, name), getattr(expected, name)
+        assert np.array_equal(got, want) if isinstance(want, np.ndarray) else got == want, name
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        state.t_s = 1.0

@@ -245,9 +245,11 @@ class DepthConfig:
                 raise DepthError(f"DepthConfig.{name} must be > 0, got {getattr(self, name)!r}")
 
 
-#: The published costs as they are: Eq. 5's phase shift, no flat-fielding, no sample weights, Jeon et al.'s τ.
+#: The published costs as they are: Eq. 5's phase shift, no flat-fielding, no sample weights, Jeon et al.'s τ, no
+#: ZNCC term (and round 1's padding of a swept range, so the baselines stay as they were measured).
 PUBLISHED_COSTS: dict[str, Any] = {"photometric": "none", "sample_weights": False, "tau_from_noise": False,
-                                   "noise_weights": False, "shift_method": "phase", "zncc_weight": 0.0}
+                                   "noise_weights": False, "shift_method": "phase", "zncc_weight": 0.0,
+                                   "range_min_pad_px": 0.08}  # the baselines' swept range as before round 2
 
 #: Configurations compared by ``depth.bench.accuracy``: the paper's pipeline, a faster variant of it
 #: (the inner 5x5 views), WTA on C_μ1, the Jeon-et-al.-style baseline (the last

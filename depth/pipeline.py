@@ -255,7 +255,7 @@ PUBLISHED_COSTS: dict[str, Any] = {"photometric": "none", "sample_weights": Fals
 #: (the inner 5x5 views), WTA on C_μ1, the Jeon-et-al.-style baseline (the last
 #: two in their published form; pass ``photometric="poly"`` etc. for the invariance), and the
 #: plain WTA reference of issue 10 (mean over views of SAD + gradient cost, 7x7 box, WTA over
-#: 33 labels in -1...1 px, parabola sub-label).
+#: 33 labels in -1...1 px, parabola sub-label; nothing else: no view is checked or left out).
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     "wta_mu1": {"cost": "mu1", "cost_filter": False, "graph_cut": False, "subpixel": False,
@@ -266,7 +266,8 @@ PRESETS: dict[str, dict[str, Any]] = {
              "smooth_truncation": 4.0, "weighted_median": True, "hole_filling": False, **PUBLISHED_COSTS},
     "plain_wta": {"cost": "jeon", "alpha_mu1": 0.5, "disp_min": -1.0, "disp_max": 1.0, "n_labels": 33,
                   "window_radius": 3, "cost_filter": False, "graph_cut": False, "subpixel": True,
-                  "hole_filling": False, "use_validity": False, **{**PUBLISHED_COSTS, "shift_method": "cubic"}},
+                  "hole_filling": False, "use_validity": False, "exclude_bad_views": False,
+                  **{**PUBLISHED_COSTS, "shift_method": "cubic"}},
 }
 
 

@@ -25,10 +25,15 @@ __all__ = ["REPORTS_DIR", "command_line", "load_note", "machine_facts", "markdow
 REPORTS_DIR = Path("assets") / "docs" / "reports"
 
 
-def machine_facts() -> dict[str, Any]:
-    """Date, platform, CPU count and model, load average, Python and numpy versions of this run."""
+def machine_facts(at_start: bool = False) -> dict[str, Any]:
+    """Date, platform, CPU count and model, load average, Python and numpy versions of this run.
+
+    ``at_start``: the caller samples these before its measurements (the header then says the load
+    was taken at the start); by default they are taken when the report is written.
+    """
     facts: dict[str, Any] = {"date": time.strftime("%Y-%m-%d %H:%M %Z"), "machine": platform.platform(),
-                             "cpus": os.cpu_count(), "python": platform.python_version()}
+                             "cpus": os.cpu_count(), "python": platform.python_version(),
+                             "load_sampled": "at the start" if at_start else "when the report was written"}
     try:
         facts["load_average"] = [round(x, 2) for x in os.getloadavg()]
     except OSError:
@@ -60,7 +65,7 @@ def report_header(title: str, command: str, facts: Mapping[str, Any]) -> str:
     cpu = facts.get("cpu_model", "unknown CPU")
     return (f"# {title}\n\n"
             f"Written by `{command}` on {facts.get('date')}: {facts.get('machine')}, {facts.get('cpus')} CPUs "
-            f"({cpu}), load average {facts.get('load_average')} at the start; Python {facts.get('python')}, "
+            f"({cpu}), load average {facts.get('load_average')} {facts.get('load_sampled', 'at the start')}; Python {facts.get('python')}, "
             f"numpy {facts.get('numpy')}.{load_note(facts)}  Do not edit by hand: run the command again.\n")
 
 

@@ -247,7 +247,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.size < 48:
         raise ValueError(f"--size must be at least 48 px (a 15 px border is excluded), got {args.size}")
-    facts = machine_facts()  # taken at the start: the load average before the run
+    facts = machine_facts(at_start=True)  # taken at the start: the load average before the run
     report: dict[str, Any] = {}
     if not args.no_shift:
         report["shift"] = shift_agreement()

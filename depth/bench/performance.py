@@ -8,7 +8,9 @@ default: Lytro size) it times, each ``--repeat`` times (best wall time kept), in
 
 * **plain WTA** (the reference): the mean over the views of a SAD + absolute-gradient cost
   (Jeon et al.'s terms), 7×7 box aggregation, winner takes all over 33 labels in −1…1 px,
-  parabola sub-label (the pipeline's ``plain_wta`` preset), cost stage on the OpenCV path.
+  parabola sub-label (the pipeline's ``plain_wta`` preset: nothing else, no view checks), its
+  cost stage on the same batched path as the pipeline's, so the ratio compares methods, not
+  implementations.
   A method any depth pipeline should beat on time and accuracy alike, so the pipeline's cost
   is quoted as a multiple of it ("×WTA"), which the machine's load changes far less than the
   seconds;
@@ -48,7 +50,7 @@ __all__ = ["PLAIN_WTA", "plain_wta_config", "run_benchmark", "main"]
 #: The plain winner-takes-all reference (see the module docstring).
 PLAIN_WTA: dict[str, Any] = {
     "cost": "jeon", "n_labels": 33, "disp_min": -1.0, "disp_max": 1.0, "window_radius": 3, "alpha_mu1": 0.5,
-    "cost_filter": False, "graph_cut": False, "hole_filling": False, "subpixel": True, "cost_backend": "opencv",
+    "cost_filter": False, "graph_cut": False, "hole_filling": False, "subpixel": True, "exclude_bad_views": False,
 }
 
 
@@ -58,7 +60,7 @@ def plain_wta_config(**overrides: Any) -> DepthConfig:
     from depth.pipeline import PRESETS, preset
 
     if "plain_wta" in PRESETS:
-        return preset("plain_wta", **{"cost_backend": "opencv", **overrides})
+        return preset("plain_wta", **overrides)
     return DepthConfig(**{**PLAIN_WTA, **overrides})
 
 
@@ -162,8 +164,8 @@ def targets(result: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
                      f"{wta['mse_x100']:.4f} / {wta['badpix_007']:.4f})", same))
     wall = default["wall_s"]
     rows.append((f"under {TARGET_WALL_S:g} s on two idle cores",
-                 f"{wall:.2f} s wall, {default['cpu_s']:.2f} s CPU on {cores} cores at load "
-                 + (f"{load[0]:.2f}" if load else "?") + ("" if idle else " (not idle: the seconds are the load's too)"),
+                 f"{wall:.2f} s wall, {default['cpu_s']:.2f} s CPU on {cores} cores, load "
+                 + (f"{load[0]:.2f}" if load else "?") + " at the start of the run" + ("" if idle else " (not idle: the seconds are the load's too)"),
                  True if wall < TARGET_WALL_S else (False if idle else None)))
     grown = (default["peak_rss_mib"] - default["rss_before_mib"]
              if default.get("peak_rss_mib") and default.get("rss_before_mib") else None)

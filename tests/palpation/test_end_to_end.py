@@ -14,7 +14,8 @@ from palpation.end_to_end import compare_runs, prepare_chain
 #: The bundled sample's realistic camera (depth.synthetic.camera: 1.4° between views, 80 µm pixels,
 #: 3.27 mm of height per pixel of disparity), smaller.
 SMALL = replace(SAMPLE_SYNTH_CONFIG, shape=(64, 64), seed=77)
-#: Lateral-force correlation bound (measured 0.531 on this case; the mirrored control 0.294).
+#: Lateral-force correlation bound (measured 0.514 on this case with the default depth pipeline at the end of
+#: round 2; the mirrored control 0.281).
 MIN_CORRELATION = 0.45
 
 

@@ -84,14 +84,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("--n must be >= 1 and --size >= 16")
     import torch
 
-    from depth.report import command_line, write_report
+    from depth.report import command_line, publish_report
 
     torch.set_num_threads(args.threads)
     report = run_benchmark(args.n, args.size, args.weights, progress=not args.quiet)
-    body = to_markdown(report)
-    print(body)
-    write_report(args.report, "Where the illumination methods' error is", body, report,
-                 command=command_line("python -m depth.bench.illumination_errors", argv))
+    publish_report(args.report, "Where the illumination methods' error is", to_markdown(report), report,
+                   command=command_line("python -m depth.bench.illumination_errors", argv))
     return 0
 
 

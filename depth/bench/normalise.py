@@ -228,7 +228,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     import torch
 
-    from depth.report import command_line, write_report
+    from depth.report import command_line, publish_report
 
     torch.set_num_threads(args.threads)
     if args.texture_only:
@@ -245,16 +245,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"{list(lights)}, renderer {args.renderer}): output / input RMS spectral amplitude per band (cycles/px) and the correlation "
                 "of the detail layers (sigma 2 px) of output and input.\n\n"
                 + markdown_table(["method"] + cols, [[m] + [v[c] for c in cols] for m, v in tk.items()], digits=2))
-        print(body)
-        write_report(args.report, "How much of the light-field views' texture the CGAN keeps", body, report,
-                     command=command_line("python -m depth.bench.normalise", argv))
+        publish_report(args.report, "How much of the light-field views' texture the CGAN keeps", body, report,
+                       command=command_line("python -m depth.bench.normalise", argv))
         return 0
     report = run_benchmark(args.size, args.seeds, args.variants, args.lights, renderer=args.renderer,
                            weights=args.weights)
-    body = to_markdown(report)
-    print(body)
-    write_report(args.report, "Illumination normalisation in the depth pipeline", body, report,
-                 command=command_line("python -m depth.bench.normalise", argv))
+    publish_report(args.report, "Illumination normalisation in the depth pipeline", to_markdown(report), report,
+                   command=command_line("python -m depth.bench.normalise", argv))
     return 0
 
 

@@ -530,7 +530,7 @@ def write_model_card(card: dict[str, Any], out_dir: str | os.PathLike) -> Path:
         f"- Data: {card['data']}",
         f"- Sizes: {card['sizes']}",
         f"- Steps: {card['steps_done']} (early stop: {card['stopped_early']}), "
-        f"CPU training time {card['train_time_s']} s on {card['torch_threads']} thread(s) of a shared 2-core machine, "
+        f"training wall time on the CPU {card['train_time_s']} s on {card['torch_threads']} thread(s) of a shared 2-core machine, "
         f"torch {card['torch_version']}",
         f"- Final losses (mean over the last validation window): {card['final_losses']}",
         f"- Best validation (training renderer, val seeds; chosen on fitted PSNR): {card['best_validation']}",

@@ -216,6 +216,7 @@ class HidHapticDevice(LinkDevice):
         return self._dev
 
     def _connect(self) -> DeviceInfo:
+        self.last_status = 0  # a new session (the description read clears the cut latch): no cut seen yet
         backend = self._hid()
         found = [d for d in backend.enumerate(self.vid, self.pid)
                  if self.serial is None or d.get("serial_number") == self.serial]

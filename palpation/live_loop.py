@@ -120,7 +120,10 @@ class LiveLoop:
             self._bandlimited = touchable_heights(self.heightfield.z, self.heightfield.spacing_m, SurfaceParams(),
                                                   self.heightfield.z_std_m)
         self.surface = build_surface(self.heightfield, self.scene, SurfaceParams(), bandlimited=self._bandlimited)
-        if self.tissue_params is not None:  # tabulated for this placement (about 1 ms; again on a new height gain)
+        # tabulated for this placement, again on a new height gain: about 1 ms for the default skin,
+        # up to about 0.5 s with a file's inclusions (between ticks: the force deadline zeroes the
+        # device meanwhile and the new loop re-engages, so the session pauses but stays safe)
+        if self.tissue_params is not None:
             self.tissue = build_tissue(self.tissue_params, self.scene.z_scale, info, origin_m=self.scene.origin_m[:2],
                                        scale=self.scene.scale, extent_m=self.heightfield.extent_m)
 

@@ -439,7 +439,7 @@ def _sim_device(rest: str, loop: Any, duration_s: float | None):
     stroke, options = _parse_query(rest or "raster")
     loop.place(load_profile(str(options.pop("profile", "sim"))))
     return stroke_device(loop.surface, loop.scene, loop.heightfield, stroke or "raster",
-                         duration_s=duration_s, **options)
+                         duration_s=duration_s, tissue=loop.tissue_params, **options)
 
 
 def _servo_main(spec: ServoSpec, stop_event: Any, params: Any, results: Any) -> None:

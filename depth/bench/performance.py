@@ -114,7 +114,7 @@ def run_benchmark(size: int = 380, n_views: int = 9, seed: int = 11, repeat: int
     lf = synthesize_lightfield(SynthConfig(shape=(size, size), n_views=n_views, light="diffuse", seed=seed))
     synth_s = time.perf_counter() - start
     runs: dict[str, dict[str, Any]] = {}
-    plan = [("plain WTA (reference)", plain_wta_config())]
+    plan = [("plain WTA (reference)", plain_wta_config(compute="cpu"))]  # beside the default's CPU run
     for device in devices:
         if device == "cuda" and not torch.cuda.is_available():
             continue
@@ -166,7 +166,8 @@ def targets(result: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
     rows.append((f"under {TARGET_WALL_S:g} s on two idle cores",
                  f"{wall:.2f} s wall, {default['cpu_s']:.2f} s CPU on {cores} cores, load "
                  + (f"{load[0]:.2f}" if load else "?") + " at the start of the run" + ("" if idle else " (not idle: the seconds are the load's too)"),
-                 True if wall < TARGET_WALL_S else (False if idle else None)))
+                 True if wall < TARGET_WALL_S
+                 else (False if idle or default["cpu_s"] / cores > TARGET_WALL_S else None)))  # CPU alone exceeds it
     grown = (default["peak_rss_mib"] - default["rss_before_mib"]
              if default.get("peak_rss_mib") and default.get("rss_before_mib") else None)
     rows.append((f"peak memory ≤ {TARGET_MEMORY_MIB:.0f} MiB at Lytro size, estimated before allocation",

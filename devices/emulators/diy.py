@@ -75,7 +75,7 @@ class DiyFirmware:
             if not body or body[0] != PROTOCOL_VERSION:
                 return self._error(seq, ERR_VERSION)
             self.greeted = True
-            self.core.zero_force()
+            self.core.start_session()
             return encode_frame(MSG["HELLO_REPLY"], seq, self._hello_body)
         if msg_type == MSG["KEEPALIVE"]:
             return b""

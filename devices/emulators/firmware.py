@@ -110,10 +110,20 @@ class FirmwareCore:
             self._last_host = now
 
     def command_force(self, force_n: np.ndarray) -> None:
-        """Apply a host force, clamped to the device's limit."""
+        """Apply a host force, clamped to the device's limit.
+
+        After a keep-alive cut the force stays zero, and the watchdog bit set, until the host
+        commands zero (``devices/PROTOCOL.md``, rule 4): a host that missed the cut cannot switch
+        the motors back on with its next command.
+        """
         with self.lock:
             f = np.asarray(force_n, dtype=np.float64)
             norm = float(np.linalg.norm(f))
+            if self.watchdog_tripped and norm > 0.0:  # latched: the motors stay off
+                self.clamped = False
+                self._force = np.zeros(3)
+                self.mechanism.write_force(self._force)
+                return
             self.clamped = norm > self.info.max_force_n
             if self.clamped:
                 f = f * (self.info.max_force_n / norm)
@@ -144,6 +154,12 @@ class FirmwareCore:
         tick of a lockstep mechanism), so it is not called here."""
         with self.lock:
             self._force = np.zeros(3)
+
+    def start_session(self) -> None:
+        """A host opened a session (HELLO, or the HID description read): force off, latch cleared."""
+        with self.lock:
+            self.zero_force()
+            self.watchdog_tripped = False
 
     def power_off(self) -> None:
         """Unplugged: the motors lose power."""

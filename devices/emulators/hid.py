@@ -127,7 +127,7 @@ class EmulatedHidFirmware:
         with self.core.lock:
             if self.core.faults.no_handshake or report_id != REPORT_DESCRIPTION:
                 return None
-            self.core.zero_force()      # reading the DESCRIPTION starts a session:
+            self.core.start_session()   # reading the DESCRIPTION starts a session:
             self._force_seq = 0         # force off, nothing applied yet
             return encode_description(self.description)
 

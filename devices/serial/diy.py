@@ -211,6 +211,7 @@ class DiySerialDevice(SerialHapticDevice):
     def _connect(self) -> DeviceInfo:
         self._open_port()
         self._reset_device_clock()
+        self.last_status = 0  # a new session (HELLO clears the firmware's cut latch): no cut seen yet
         last_error = ""
         for answer_by in self._greetings(lambda: self._send(MSG["HELLO"], bytes([PROTOCOL_VERSION]))):
             while True:

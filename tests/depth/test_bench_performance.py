@@ -39,4 +39,6 @@ def test_depth_targets_decide_on_an_idle_machine_and_wait_on_a_crowded_one():
     verdicts = [row[2] for row in targets(result(4.8, 8.0, 0.1))]
     assert verdicts == [True, True, True, True]
     assert [row[2] for row in targets(result(9.6, 14.0, 0.1))][::2] == [False, False]
-    assert [row[2] for row in targets(result(9.6, 14.0, 8.0))][::2] == [None, None]  # crowded: CPU ratio 1.4
+    # crowded: the CPU ratio 1.4 leaves the wall ratio undecided; 14 s of CPU on 2 cores cannot be under 5 s
+    assert [row[2] for row in targets(result(9.6, 14.0, 8.0))][::2] == [None, False]
+    assert [row[2] for row in targets(result(9.6, 8.0, 8.0))][2] is None  # 4 s of CPU per core: undecided

@@ -254,3 +254,26 @@ def test_diy_requests_are_numbered_1_to_255_so_noise_is_never_a_refusal(make_rig
         assert 0 not in seqs and min(seqs) == 1 and max(seqs) == 255
         assert dev.stats["skipped_frames"] > 0                 # the ERROR seq 0 answers were skipped
     assert _error_text(bytes([5])).startswith("no HELLO yet") and 5 in ERROR_CODES
+
+
+def test_a_keepalive_cut_is_latched_until_the_host_commands_zero(make_rig, rig):
+    """PROTOCOL.md rule 4: after a cut, a non-zero FORCE is answered but not applied (bit 1 stays
+    set) until a FORCE of zero; then forces apply again."""
+    if rig.kind == "inverse3":
+        pytest.skip("not applicable: the Inverse3 emulator has no keep-alive (see above)")
+    from devices.framing import STATUS_WATCHDOG
+
+    with rig.make() as dev:
+        _exchanges(dev, 3)
+        rig.emu.core.watchdog(float("inf"))            # the firmware's timer fires between packets
+        assert np.all(rig.emu.applied_force == 0)
+        for _ in range(3):                             # a host that missed the cut keeps pushing
+            dev.write_force(PUSH)
+            dev.read()
+        assert np.all(rig.emu.applied_force == 0) and dev.last_status & STATUS_WATCHDOG
+        dev.write_force(np.zeros(3))                   # the host takes the force as off ...
+        dev.read()
+        dev.write_force(PUSH)                          # ... and only then may push again
+        dev.read()
+        np.testing.assert_allclose(rig.emu.applied_force, PUSH, atol=1e-6)
+        assert not dev.last_status & STATUS_WATCHDOG

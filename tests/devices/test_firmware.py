@@ -134,6 +134,15 @@ def test_reference_firmware_keepalive_drops_force(host_firmware):
             assert fw.wait_force([0.0, 0.0, 0.0], timeout=0.5)
             dev.read()
             assert dev.last_status & STATUS_WATCHDOG
+            dev.write_force([0.5, 0.0, 0.0])            # the cut is latched (PROTOCOL.md rule 4):
+            dev.read()                                  # a push is answered, not applied
+            assert dev.last_status & STATUS_WATCHDOG
+            assert fw.wait_force([0.0, 0.0, 0.0], timeout=0.2) and not fw.wait_force([0.5, 0.0, 0.0], timeout=0.2)
+            dev.write_force([0.0, 0.0, 0.0])            # zero releases it; then forces apply again
+            dev.read()
+            dev.write_force([0.5, 0.0, 0.0])
+            dev.read()
+            assert fw.wait_force([0.5, 0.0, 0.0]) and not dev.last_status & STATUS_WATCHDOG
     finally:
         fw.close()
 

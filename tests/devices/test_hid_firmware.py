@@ -139,6 +139,13 @@ def test_reference_hid_firmware_refuses_bad_reports_and_keeps_alive(firmware):
     np.testing.assert_allclose(firmware.applied(), 0.0)
     status = bytes.fromhex(firmware.ask("R").split()[1])[3]
     assert status & 0x02                                                      # watchdog bit
+    firmware.ask("F " + encode_force_report(9, [0.0, 0.0, 0.5]).hex())       # latched (rule 4): not applied
+    np.testing.assert_allclose(firmware.applied(), 0.0)
+    assert bytes.fromhex(firmware.ask("R").split()[1])[3] & 0x02
+    firmware.ask("F " + encode_force_report(10, [0.0, 0.0, 0.0]).hex())      # zero releases the latch
+    firmware.ask("F " + encode_force_report(11, [0.0, 0.0, 0.5]).hex())
+    np.testing.assert_allclose(firmware.applied(), [0.0, 0.0, 0.5], atol=1e-6)
+    assert not bytes.fromhex(firmware.ask("R").split()[1])[3] & 0x02
 
 
 def test_driver_refuses_a_device_that_does_not_apply_forces(firmware):

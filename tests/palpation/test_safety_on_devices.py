@@ -53,8 +53,6 @@ class Hand(HapticDevice):
     def read(self) -> DeviceState:
         p = self.centre + np.array([0.0, 0.0, self.path(self.k)])
         self.k += 1
-        if self.k == getattr(self, "cut_at", None):  # the firmware's keep-alive watchdog fires now
-            self.core.watchdog(math.inf)
         return DeviceState(self.k * 1e-3, p, np.zeros(3))
 
     def write_force(self, force_n) -> None:
@@ -148,13 +146,30 @@ def test_a_brief_stall_resumes_at_most_the_force_before(connect, kind):
     assert kinds[:3] == ["engaged", "watchdog", "resumed"]
 
 
+class CutBetweenPackets:
+    """The host's device, with the firmware's keep-alive timer firing between two packets: just
+    before the host's ``cut_at``-th force command (the host never learns of it but by the
+    status bit; its own clock sees no stall).  Everything else is the device's own."""
+
+    def __init__(self, device, core, cut_at: int) -> None:
+        self._device, self._core, self._cut_at, self._writes = device, core, cut_at, 0
+
+    def write_force(self, force_n) -> None:
+        self._writes += 1
+        if self._writes == self._cut_at:
+            self._core.watchdog(math.inf)  # poll() between frames: no host packet for too long
+        self._device.write_force(force_n)
+
+    def __getattr__(self, name):
+        return getattr(self._device, name)
+
+
 def _run_with_a_firmware_cut(connect, kind, path, cut_at: int, ticks: int):
-    """Run ``ticks`` ticks on ``kind`` with the firmware's keep-alive firing at read ``cut_at``;
-    returns the loop, its result and the force magnitudes the mechanism was commanded."""
+    """Run ``ticks`` ticks on ``kind`` with the firmware's keep-alive firing before force command
+    ``cut_at``; returns the loop, its result and the force magnitudes the mechanism received."""
     device, hand = connect(kind, path)
-    hand.cut_at = cut_at
     with device:
-        loop = _loop(device)
+        loop = _loop(CutBetweenPackets(device, hand.core, cut_at))
         result = loop.run(SimulatedClock(1e-3), max_ticks=ticks)
     return loop, result, np.linalg.norm(np.array(hand.forces), axis=1)
 

@@ -191,6 +191,10 @@ class Device {
     float f[3];
     for (int k = 0; k < 3; ++k) f[k] = get_f32(body + 4 * k);
     float norm = sqrtf(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]);
+    if (watchdog_tripped_ && norm > 0.0f) {  // latched after a keep-alive cut: the motors stay off
+      clamped_ = false;                      // (and bit 1 set) until the host commands zero
+      return;
+    }
     clamped_ = norm > desc_.max_force_n;
     if (clamped_) for (int k = 0; k < 3; ++k) f[k] *= desc_.max_force_n / norm;
     hw_.apply_force(f);
@@ -211,7 +215,7 @@ class Device {
     switch (type) {
       case HELLO:
         if (len < 1 || body[0] != VERSION) { send_error(seq, ERR_VERSION); return; }
-        greeted_ = true; has_last_ = false; zero();
+        greeted_ = true; has_last_ = false; watchdog_tripped_ = false; zero();
         send_hello(seq);
         return;
       case KEEPALIVE:

@@ -107,10 +107,14 @@ class Device {
     float f[3];
     for (int k = 0; k < 3; ++k) { f[k] = get_f32(r + 4 + 4 * k); if (!isfinite(f[k])) return false; }
     float norm = sqrtf(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]);
-    clamped_ = norm > desc_.max_force_n;
-    if (clamped_) for (int k = 0; k < 3; ++k) f[k] *= desc_.max_force_n / norm;
     seq_ = r[1];
     last_host_us_ = hw_.micros();
+    if (watchdog_tripped_ && norm > 0.0f) {  // latched after a keep-alive cut: the motors stay off
+      clamped_ = false;                      // (and the watchdog bit set) until the host commands zero
+      return true;
+    }
+    clamped_ = norm > desc_.max_force_n;
+    if (clamped_) for (int k = 0; k < 3; ++k) f[k] *= desc_.max_force_n / norm;
     watchdog_tripped_ = false;
     force_on_ = f[0] != 0 || f[1] != 0 || f[2] != 0;
     hw_.apply_force(f);

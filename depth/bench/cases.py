@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from depth.estimation.metrics import disparity_metrics, wrinkle_fidelity
+from depth.estimation.metrics import disparity_metrics, wrinkle_depth_recovery, wrinkle_fidelity
 from depth.lightfield.model import LightField
 from depth.synthetic.camera import CameraModel
 from depth.synthetic.lightfield import SynthConfig, synthesize_lightfield
@@ -95,4 +95,5 @@ def scene_metrics(disparity: np.ndarray, truth: np.ndarray, depth_per_disparity_
     err = (np.asarray(disparity, np.float64) - truth)[inner]
     out["height_rms_um"] = float(np.sqrt(np.mean((err - err.mean()) ** 2)) * depth_per_disparity_m * 1e6)
     out["wrinkle_corr_4px"] = wrinkle_fidelity(disparity, truth, border, sigma_px=4.0)
+    out["wrinkle_depth_4px"] = wrinkle_depth_recovery(disparity, truth, border, sigma_px=4.0)
     return out

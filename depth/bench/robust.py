@@ -129,10 +129,10 @@ def _cases_markdown(result: dict[str, Any]) -> str:
         for r in (r for r in summary if r["set"] == which):
             ref = equal.get((which, r["method"]))
             table.append([r["case"], r["method"], r["mse_x100"], r["badpix_007"], r["badpix_003"],
-                          r["height_rms_um"], r["wrinkle_corr_4px"],
+                          r["height_rms_um"], r["wrinkle_corr_4px"], r["wrinkle_depth_4px"],
                           None if not ref else r["mse_x100"] / ref, r["time_s"]])
         lines.append(markdown_table(["case", "method", "MSE×100", "BadPix(0.07)", "BadPix(0.03)", "height RMS (µm)",
-                                     "wrinkle corr (4 px)", "vs equal", "time (s)"], table))
+                                     "wrinkle corr (4 px)", "wrinkle depth (4 px)", "vs equal", "time (s)"], table))
     return "\n".join(lines)
 
 
@@ -151,14 +151,15 @@ def _lighting_markdown(result: dict[str, Any]) -> str:
             mrows = [r for r in sel if r["method"] == method]
             for light in lights:
                 mean = {k: float(np.mean([r["lights"][light][k] for r in mrows]))
-                        for k in ("mse_x100", "badpix_007", "height_rms_um", "wrinkle_corr_4px")}
+                        for k in ("mse_x100", "badpix_007", "height_rms_um", "wrinkle_corr_4px", "wrinkle_depth_4px")}
                 ratio = None if light == "diffuse" else float(np.mean([r["mse_ratio_to_diffuse"][light] for r in mrows]))
                 pair = f"diffuse-{light}"
                 diff = None if light == "diffuse" else float(np.mean([r["map_rms_diff_px"][pair] for r in mrows]))
                 table.append([method, light, mean["mse_x100"], mean["badpix_007"], mean["height_rms_um"],
-                              mean["wrinkle_corr_4px"], ratio, diff])
+                              mean["wrinkle_corr_4px"], mean["wrinkle_depth_4px"], ratio, diff])
         lines.append(markdown_table(["method", "light", "MSE×100", "BadPix(0.07)", "height RMS (µm)",
-                                     "wrinkle corr (4 px)", "MSE ratio to diffuse", "RMS diff to diffuse map (px)"],
+                                     "wrinkle corr (4 px)", "wrinkle depth (4 px)", "MSE ratio to diffuse",
+                                     "RMS diff to diffuse map (px)"],
                                     table))
         worst = {method: max(r["map_rms_diff_px"].values()) for method in methods
                  for r in sel if r["method"] == method}

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-__all__ = ["disparity_metrics", "high_pass", "wrinkle_fidelity"]
+__all__ = ["disparity_metrics", "high_pass", "wrinkle_fidelity", "wrinkle_depth_recovery"]
 
 
 def high_pass(x: np.ndarray, sigma_px: float = 3.0) -> np.ndarray:
@@ -31,6 +31,18 @@ def wrinkle_fidelity(estimate: np.ndarray, truth: np.ndarray, border: int = 15, 
     if a.std() == 0 or b.std() == 0:
         return 0.0
     return float(np.corrcoef(a, b)[0, 1])
+
+
+def wrinkle_depth_recovery(estimate: np.ndarray, truth: np.ndarray, border: int = 15, sigma_px: float = 4.0) -> float:
+    """How much of the wrinkles' depth the estimate recovers: the least-squares gain of the
+    estimate's high-pass part onto the truth's, ``<e, t> / <t, t>`` inside the border (1: full
+    depth in the right place; 0.5: half as deep; lower also where the detail is misplaced).
+    Correlation (:func:`wrinkle_fidelity`) says where the wrinkles are, this how deep."""
+    inner = (slice(border, -border or None),) * 2
+    e = high_pass(estimate, sigma_px)[inner].ravel()
+    t = high_pass(truth, sigma_px)[inner].ravel()
+    denominator = float(np.dot(t, t))
+    return float(np.dot(e, t) / denominator) if denominator > 0 else 0.0
 
 
 def disparity_metrics(estimate: np.ndarray, truth: np.ndarray, border: int = 15) -> dict[str, float]:

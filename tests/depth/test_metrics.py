@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from depth.estimation.metrics import disparity_metrics, wrinkle_fidelity
+from depth.estimation.metrics import disparity_metrics, wrinkle_depth_recovery, wrinkle_fidelity
 
 
 def test_hci_metrics_exclude_the_border_and_count_bad_pixels():
@@ -26,3 +26,15 @@ def test_wrinkle_fidelity_sees_the_high_pass_part(rng):
     assert wrinkle_fidelity(dome + wrinkles + 0.02 * rng.standard_normal(dome.shape), dome + wrinkles, border=4) > 0.8
     with pytest.raises(ValueError, match="shape"):
         disparity_metrics(np.zeros((40, 40)), np.zeros((40, 41)))
+
+
+def test_wrinkle_depth_recovery_says_how_deep_where_correlation_says_where():
+    y, x = np.mgrid[0:64, 0:64]
+    dome = 0.3 * np.exp(-((x - 32) ** 2 + (y - 32) ** 2) / 8000.0)  # broad: little of it passes the high-pass
+    wrinkles = 0.02 * np.sin(x / 1.5)
+    truth = dome + wrinkles
+    assert wrinkle_depth_recovery(truth, truth, border=8) == pytest.approx(1.0)
+    half = dome + 0.5 * wrinkles                       # right place, half as deep
+    assert wrinkle_depth_recovery(half, truth, border=8) == pytest.approx(0.5, abs=0.02)
+    assert wrinkle_fidelity(half, truth, border=8, sigma_px=4.0) > 0.999  # correlation is blind to it
+    assert abs(wrinkle_depth_recovery(dome, truth, border=8)) < 0.05   # no wrinkles at all

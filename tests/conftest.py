@@ -6,9 +6,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis.configuration import set_hypothesis_home_dir
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = (REPO_ROOT / ".." / "shared" / "data").resolve()
+
+# Hypothesis keeps its files (the examples it found failing, replayed first next time; its caches)
+# with pytest's own cache, not in a `.hypothesis/` folder at the top of the checkout.
+set_hypothesis_home_dir(str(REPO_ROOT / ".pytest_cache" / "hypothesis"))
 
 
 @pytest.fixture

@@ -57,39 +57,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+#: ``palpate depth`` options passed to :class:`depth.pipeline.DepthConfig` as they are (option -> field)
+_PLAIN_OPTIONS = {"labels": "n_labels", "shift": "shift_method", "normalise": "normalise", "guide": "guide",
+                  "photometric": "photometric", "zncc_weight": "zncc_weight", "hole_fill": "hole_fill_mode"}
+#: options given in micrometres (option -> field in metres)
+_MICROMETRE_OPTIONS = {"spacing_um": "spacing_m", "depth_per_disparity_um": "depth_per_disparity_m"}
+
+
 def _config(args: argparse.Namespace):
     from depth.pipeline import preset
 
-    overrides = {}
+    overrides = {field: getattr(args, option) for option, field in _PLAIN_OPTIONS.items()
+                 if getattr(args, option) is not None}
+    overrides.update({field: getattr(args, option) * 1e-6 for option, field in _MICROMETRE_OPTIONS.items()
+                      if getattr(args, option) is not None})
+    overrides["compute"] = args.compute
     if args.disparity_range is not None:
         overrides["disp_min"], overrides["disp_max"] = args.disparity_range
-    if args.labels is not None:
-        overrides["n_labels"] = args.labels
-    if args.shift is not None:
-        overrides["shift_method"] = args.shift
-    if args.normalise is not None:
-        overrides["normalise"] = args.normalise
-    overrides["compute"] = args.compute
-    if args.guide is not None:
-        overrides["guide"] = args.guide
-    if args.photometric is not None:
-        overrides["photometric"] = args.photometric
-    if args.zncc_weight is not None:
-        overrides["zncc_weight"] = args.zncc_weight
-    if args.hole_fill is not None:
-        overrides["hole_fill_mode"] = args.hole_fill
-    if args.threads is not None:
-        if args.threads < 1:
-            raise ValueError(f"--threads must be >= 1, got {args.threads}")
-        overrides["threads"] = args.threads
-    if args.view_radius is not None:
-        if args.view_radius < 1:
-            raise ValueError(f"--view-radius must be >= 1, got {args.view_radius}")
-        overrides["view_radius"] = args.view_radius
-    if args.spacing_um is not None:
-        overrides["spacing_m"] = args.spacing_um * 1e-6
-    if args.depth_per_disparity_um is not None:
-        overrides["depth_per_disparity_m"] = args.depth_per_disparity_um * 1e-6
+    for option, field in (("threads", "threads"), ("view_radius", "view_radius")):
+        value = getattr(args, option)
+        if value is not None:
+            if value < 1:
+                raise ValueError(f"--{option.replace('_', '-')} must be >= 1, got {value}")
+            overrides[field] = value
     if args.curvature_calibration is not None:
         overrides["curvature_calibration"] = str(args.curvature_calibration)
     return preset(args.method, **overrides)

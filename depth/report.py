@@ -18,7 +18,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 from depth.fileio import atomic_save_bytes, json_default
 
-__all__ = ["REPORTS_DIR", "command_line", "load_note", "machine_facts", "markdown_table", "target_table",
+__all__ = ["REPORTS_DIR", "add_report_option", "command_line", "load_note", "machine_facts", "markdown_table", "target_table",
            "report_header", "write_report"]
 
 #: Where the committed reports live, relative to the repository root (the benchmarks' default).
@@ -132,6 +132,12 @@ def write_report(path_md: str | os.PathLike, title: str, body: str, data: Mappin
     payload = {**dict(data), "command": command, "machine": facts}
     atomic_save_bytes(path_json, (json.dumps(payload, indent=1, default=json_default) + "\n").encode("utf-8"))
     return path_md, path_json
+
+
+def add_report_option(parser: Any, default_name: str, *aliases: str) -> None:
+    """A benchmark's ``--report FILE.md`` option (``aliases`` too): default ``REPORTS_DIR / default_name``."""
+    parser.add_argument("--report", *aliases, dest="report", default=str(REPORTS_DIR / default_name),
+                        metavar="FILE.md", help="Markdown report, JSON beside it (default %(default)s)")
 
 
 def publish_report(path_md: str | os.PathLike, title: str, body: str, data: Mapping[str, Any],

@@ -314,13 +314,12 @@ def report_body(result: dict) -> str:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``palpate bench-servo``."""
-    from depth.report import REPORTS_DIR
+    from depth.report import add_report_option
 
     parser.add_argument("--realtime-s", type=float, default=3.0, help="seconds of each real-time loop (0: skip)")
     parser.add_argument("--compute-s", type=float, default=6.0, help="simulated seconds for the compute benchmark")
     parser.add_argument("--out", default="palpation-out", help="folder for bench-servo.json (default palpation-out/)")
-    parser.add_argument("--report", default=str(REPORTS_DIR / "bench_servo.md"), metavar="FILE.md",
-                        help="Markdown report, JSON beside it (default %(default)s)")
+    add_report_option(parser, "bench_servo.md")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -199,13 +199,12 @@ def targets(result: dict) -> list[tuple[str, str, bool | None]]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from depth.report import REPORTS_DIR, command_line, publish_report
+    from depth.report import add_report_option, command_line, publish_report
 
     parser = argparse.ArgumentParser(prog="python -m palpation.bench_sim", description=__doc__.splitlines()[0])
     parser.add_argument("--lines", type=int, default=20, help="raster lines of the stroke (default 20)")
     parser.add_argument("--repeat", type=int, default=3, help="runs of each measurement (the best is kept)")
-    parser.add_argument("--report", default=str(REPORTS_DIR / "sim_performance.md"), metavar="FILE.md",
-                        help="Markdown report, JSON beside it (default %(default)s)")
+    add_report_option(parser, "sim_performance.md")
     args = parser.parse_args(argv)
     if args.lines < 1 or args.repeat < 1:
         parser.error("--lines and --repeat must be >= 1")

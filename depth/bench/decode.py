@@ -203,13 +203,12 @@ def targets(result: dict) -> list[tuple[str, str, bool | None]]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from depth.report import REPORTS_DIR, command_line, publish_report
+    from depth.report import add_report_option, command_line, publish_report
 
     parser = argparse.ArgumentParser(prog="python -m depth.bench.decode", description=__doc__.splitlines()[0])
     parser.add_argument("--size", type=int, default=3280, help="sensor side in pixels (3280 = Lytro F01)")
     parser.add_argument("--repeat", type=int, default=3, help="decodes timed (the best is reported)")
-    parser.add_argument("--report", default=str(REPORTS_DIR / "bench_decode.md"), metavar="FILE.md",
-                        help="Markdown report, JSON beside it (default %(default)s)")
+    add_report_option(parser, "bench_decode.md")
     parser.add_argument("--demosaic", default=["lenslet", "EA"], nargs="+", choices=("lenslet", "EA", "bilinear"),
                         help="demosaicing of the decoder, one run each (default: lenslet EA; see depth.lightfield.decode)")
     parser.add_argument("--child", default=None, help=argparse.SUPPRESS)

@@ -72,19 +72,19 @@ def to_markdown(report: dict[str, Any]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from depth.report import add_report_option, command_line, publish_report
+
     parser = argparse.ArgumentParser(prog="python -m depth.bench.illumination_errors", description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=32, help="pairs per part")
     parser.add_argument("--size", type=int, default=96, help="image size (px)")
     parser.add_argument("--weights", default=None, help="generator file (default: the bundled one)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
-    parser.add_argument("--report", "--out", dest="report", default="assets/docs/reports/illumination_errors.md")
+    add_report_option(parser, "illumination_errors.md", "--out")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     if args.n < 1 or args.size < 16:
         parser.error("--n must be >= 1 and --size >= 16")
     import torch
-
-    from depth.report import command_line, publish_report
 
     torch.set_num_threads(args.threads)
     report = run_benchmark(args.n, args.size, args.weights, progress=not args.quiet)

@@ -210,6 +210,8 @@ def to_markdown(report: dict[str, Any]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from depth.report import add_report_option, command_line, publish_report
+
     parser = argparse.ArgumentParser(prog="python -m depth.bench.normalise", description=__doc__.splitlines()[0])
     parser.add_argument("--size", type=int, default=160, help="view size in px (depth benchmark: 160)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2], help="scene seeds (depth benchmark: 1 2)")
@@ -223,12 +225,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--texture-only", action="store_true",
                         help="only measure how much of the centre views' texture the CGAN and the fusion keep")
-    parser.add_argument("--report", "--out", dest="report", default="assets/docs/reports/bench_normalise.md",
-                        help="report path (.md)")
+    add_report_option(parser, "bench_normalise.md", "--out")
     args = parser.parse_args(argv)
     import torch
-
-    from depth.report import command_line, publish_report
 
     torch.set_num_threads(args.threads)
     if args.texture_only:

@@ -213,7 +213,7 @@ def to_markdown(result: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from depth.report import REPORTS_DIR, command_line, publish_report
+    from depth.report import add_report_option, command_line, publish_report
 
     parser = argparse.ArgumentParser(prog="python -m depth.bench.performance", description=__doc__.splitlines()[0])
     parser.add_argument("--size", type=int, default=380, help="view side in px (380 = Lytro)")
@@ -224,8 +224,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="devices of the batched cost stage (cuda skipped without a GPU)")
     parser.add_argument("--opencv-reference", action="store_true",
                         help="also run the plane-by-plane OpenCV cost path (about 10 s more)")
-    parser.add_argument("--report", default=str(REPORTS_DIR / "depth_performance.md"), metavar="FILE.md",
-                        help="Markdown report, JSON beside it (default %(default)s)")
+    add_report_option(parser, "depth_performance.md")
     args = parser.parse_args(argv)
     if args.size < 40 or args.views < 3 or args.views % 2 == 0 or args.repeat < 1:
         parser.error("--size must be >= 40, --views odd >= 3, --repeat >= 1")

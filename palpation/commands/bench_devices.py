@@ -13,12 +13,11 @@ __all__ = ["add_arguments", "run"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from depth.report import REPORTS_DIR
+    from depth.report import add_report_option
     from devices.bench import add_arguments as add_bench_arguments
 
     add_bench_arguments(parser)
-    parser.add_argument("--report", default=str(REPORTS_DIR / "bench_devices.md"), metavar="FILE.md",
-                        help="Markdown report, JSON beside it (default %(default)s)")
+    add_report_option(parser, "bench_devices.md")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -371,8 +371,7 @@ class ServoLoop:
                     pc.reset()
             elif state.force_cut:  # the firmware zeroed the motors: force returns by the engage rule only
                 self.device_cuts += 1
-                out = safety.stall("device cut the force (its keep-alive watchdog tripped)", math.inf,
-                                   zeroed=True, kind="device_cut", t_s=t_s)
+                out = safety.fault("device cut the force (its keep-alive watchdog tripped)", "device_cut", t_s)
             elif lateness_s > self.safety_params.watchdog_s:
                 self.watchdog_trips += 1
                 out = safety.stall(f"watchdog: tick {lateness_s * 1e3:.2f} ms late", lateness_s, t_s=t_s)

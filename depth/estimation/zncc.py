@@ -80,6 +80,40 @@ def _grey(view: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(view.mean(axis=-1), dtype=np.float32)
 
 
+#: Floor of a window's variance (grey levels², float32 rounding of a box filter on [0, 1] images
+#: is ~1e-8), so that a flat window without noise (σ = 0) gives a ZNCC near 0, not 0/0 or a
+#: rounding artefact; below the σ² of any real light field (the pipeline's σ >= 1/(255 sqrt 12),
+#: σ² = 1.3e-6), so it changes nothing there.
+_MIN_VARIANCE = np.float32(1e-7)
+
+
+def _reference_stats(a: np.ndarray, radius: int, s2: np.float32) -> tuple[np.ndarray, np.ndarray]:
+    """Window mean of ``a`` and the inverse of its window standard deviation (noise ``s2`` added)."""
+    mu_a = _box(a, radius)
+    var_a = np.maximum(_box(a * a, radius) - mu_a * mu_a, 0.0) + s2
+    return mu_a, (1.0 / np.sqrt(np.maximum(var_a, _MIN_VARIANCE))).astype(np.float32)
+
+
+def _zncc_against(ref: np.ndarray, mu_a: np.ndarray, inv_sd_a: np.ndarray, b: np.ndarray, radius: int,
+                  s2: np.float32, tmp: np.ndarray) -> np.ndarray:
+    """ZNCC (H, W) float32 of ``b`` against the reference (its :func:`_reference_stats`), unclipped;
+    ``tmp`` (H, W) float32 scratch.  The inner loop of :func:`zncc_cost_volume`."""
+    mu_b = _box(b, radius)
+    np.multiply(b, b, out=tmp)
+    var_b = _box(tmp, radius)
+    var_b -= mu_b * mu_b
+    np.maximum(var_b, 0.0, out=var_b)
+    var_b += s2
+    np.maximum(var_b, _MIN_VARIANCE, out=var_b)
+    np.multiply(ref, b, out=tmp)
+    cov = _box(tmp, radius)
+    cov -= mu_a * mu_b
+    cov *= inv_sd_a
+    np.sqrt(var_b, out=var_b)
+    cov /= var_b
+    return cov
+
+
 def local_zncc(a: np.ndarray, b: np.ndarray, radius: int = 2, noise_sigma: float = 0.0) -> np.ndarray:
     """ZNCC (H, W) in [-1, 1] of two grey images over (2 ``radius`` + 1)² windows (module docstring)."""
     a = np.asarray(a, np.float32)
@@ -89,11 +123,8 @@ def local_zncc(a: np.ndarray, b: np.ndarray, radius: int = 2, noise_sigma: float
     if radius < 1:
         raise ValueError(f"ZNCC window radius must be >= 1, got {radius}")
     s2 = np.float32(noise_sigma) ** 2
-    mu_a, mu_b = _box(a, radius), _box(b, radius)
-    var_a = np.maximum(_box(a * a, radius) - mu_a * mu_a, 0.0) + s2
-    var_b = np.maximum(_box(b * b, radius) - mu_b * mu_b, 0.0) + s2
-    cov = _box(a * b, radius) - mu_a * mu_b
-    return np.clip(cov / np.sqrt(np.maximum(var_a * var_b, np.float32(1e-12))), -1.0, 1.0)
+    mu_a, inv_sd_a = _reference_stats(a, radius, s2)
+    return np.clip(_zncc_against(a, mu_a, inv_sd_a, b, radius, s2, np.empty_like(a)), -1.0, 1.0)
 
 
 def zncc_cost_volume(views: np.ndarray, disparities: np.ndarray, offsets: Sequence[tuple[int, int]],
@@ -121,11 +152,9 @@ def zncc_cost_volume(views: np.ndarray, disparities: np.ndarray, offsets: Sequen
     disparities = np.asarray(disparities, np.float64)
     ref = _grey(views[uc, vc])
     s2 = np.float32(noise_sigma) ** 2
-    mu_a = _box(ref, radius)
-    var_a = np.maximum(_box(ref * ref, radius) - mu_a * mu_a, 0.0) + s2
+    mu_a, inv_sd_a = _reference_stats(ref, radius, s2)
     out = np.zeros((disparities.size, h, w), np.float32)
     max_shift = float(np.abs(disparities).max()) * max(uc, vc, 1) + 2.0
-    inv_sd_a = (1.0 / np.sqrt(var_a)).astype(np.float32)
     weights = {o: float((view_weights or {}).get(o, 1.0)) for o in offsets}
     total = sum(weights.values())
     if not total > 0:
@@ -141,19 +170,7 @@ def zncc_cost_volume(views: np.ndarray, disparities: np.ndarray, offsets: Sequen
         d = float(disparities[k])
         tmp = np.empty((h, w), np.float32)
         for du, dv, wv, shifter in shifters:
-            b = shifter.shift(-d * du, -d * dv)
-            mu_b = _box(b, radius)
-            np.multiply(b, b, out=tmp)
-            var_b = _box(tmp, radius)
-            var_b -= mu_b * mu_b
-            np.maximum(var_b, 0.0, out=var_b)
-            var_b += s2
-            np.multiply(ref, b, out=tmp)
-            cov = _box(tmp, radius)
-            cov -= mu_a * mu_b
-            cov *= inv_sd_a
-            np.sqrt(var_b, out=var_b)
-            cov /= var_b
+            cov = _zncc_against(ref, mu_a, inv_sd_a, shifter.shift(-d * du, -d * dv), radius, s2, tmp)
             if wv != 1.0:
                 cov *= wv
             out[k] += cov  # the (weighted) sum of ZNCC over views

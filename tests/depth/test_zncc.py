@@ -84,3 +84,12 @@ def test_pipeline_zncc_term_makes_unequal_views_match_without_flat_fielding():
     assert small["zncc"] is False and "zncc" not in small["stages"]
     with pytest.raises(DepthError, match="zncc_weight"):
         preset("paper", zncc_weight=1.5)
+
+
+def test_a_flat_window_without_noise_is_no_match_not_nan():
+    a = _texture()[..., 0]
+    flat = np.full_like(a, 0.4)
+    assert np.abs(local_zncc(a, flat, radius=2, noise_sigma=0.0)).max() < 0.01
+    views = np.stack([np.stack([flat[..., None].repeat(3, -1)] * 3)] * 3)
+    vol = zncc_cost_volume(views, np.linspace(-0.5, 0.5, 5), [(0, 1), (1, 0)], radius=2, noise_sigma=0.0)
+    assert np.all(np.isfinite(vol)) and np.abs(vol - 0.5).max() < 0.01  # ZNCC ~0: neither match nor anti-match

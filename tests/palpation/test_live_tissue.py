@@ -74,3 +74,14 @@ def test_a_bad_tissue_option_is_refused_before_the_loop_runs(tmp_path):
                      live_name="unused", tissue=str(bad))
     with pytest.raises(ValueError, match="tissue file"):
         LiveLoop(hf, spec)
+
+
+def test_palpate_view_refuses_a_bad_tissue_file_before_anything_starts(tmp_path, capsys):
+    from palpation.cli import main
+
+    bad = tmp_path / "t.json"
+    bad.write_text("{\"layers\": 3}")
+    assert main(["view", "--tissue", str(bad), "--screenshot", str(tmp_path / "shot.png")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("palpate: error:") and "tissue file" in err and "Traceback" not in err
+    assert not (tmp_path / "shot.png").exists()

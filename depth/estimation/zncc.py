@@ -104,7 +104,8 @@ def _zncc_against(ref: np.ndarray, mu_a: np.ndarray, inv_sd_a: np.ndarray, b: np
     var_b -= mu_b * mu_b
     np.maximum(var_b, 0.0, out=var_b)
     var_b += s2
-    np.maximum(var_b, _MIN_VARIANCE, out=var_b)
+    if s2 < _MIN_VARIANCE:  # var_b >= s2 already: the floor is needed (and costs a pass) only without noise
+        np.maximum(var_b, _MIN_VARIANCE, out=var_b)
     np.multiply(ref, b, out=tmp)
     cov = _box(tmp, radius)
     cov -= mu_a * mu_b

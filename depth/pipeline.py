@@ -14,10 +14,12 @@ cost           C_μ1 (Eq. 6) and C_μ2 (Eq. 9) with the phase shift of Eq. 5, th
 zncc           a ZNCC term mixed into C_μ (``zncc_weight``; ``depth.estimation.zncc``)
 filter         guided filtering of each cost slice, reference view as guide
 confidence     WTA labels d_a and the inlier set ζ
+shadow         optional: soft mask of dark pixels without texture above the noise (cast shadows)
 graph_cut      α-expansion on Eq. 12
 wmf            weighted median filter (only the Jeon-style baseline)
 subpixel       parabola fit around each label
 hole_fill      guided enhancement + Bradley threshold -> texture mask, hole filling (Sec. 3.4.2)
+shadow_fill    optional: shadowed pixels take a plane through their confident neighbours
 curvature      optional field-curvature correction (Eq. 4, ``depth.lightfield.calibrate``)
 uncertainty    each cell's 1σ from cost curvature, peak ratio and agreement of two view halves
 heightfield    disparity (px) -> height (m), with ``z_std_m``
@@ -72,8 +74,8 @@ DEFAULT_N_LABELS = 25
 #: (``spacing / tan(1.4°)`` between neighbouring views, about 1.23 mm).
 DEFAULT_DEPTH_PER_DISPARITY_M = lytro_depth_per_disparity_m()
 
-STAGES = ("normalise", "guide", "coarse", "photometric", "value", "cost", "zncc", "filter", "confidence", "graph_cut",
-          "wmf", "subpixel", "hole_fill", "curvature", "uncertainty", "heightfield")
+STAGES = ("normalise", "guide", "coarse", "photometric", "value", "cost", "zncc", "filter", "confidence", "shadow",
+          "graph_cut", "wmf", "subpixel", "hole_fill", "shadow_fill", "curvature", "uncertainty", "heightfield")
 
 
 class DepthError(ValueError):
@@ -119,6 +121,13 @@ class DepthConfig:
     exclude_bad_views: bool = True  # unusable views left out with a DepthWarning
     tau_from_noise: bool = True  # τ1, τ2 from the light field's noise σ (else tau1 / tau2 as given)
     noise_weights: bool = False  # each view weighted by (σ_centre / σ_view)² after flat-fielding (measured: off)
+    # cast shadows (depth.estimation.texture_confidence): a soft mask of pixels that are dark (below
+    # shadow_dark_level of the centre view's median) and without texture above the shadow's noise;
+    # shadow_fill: their disparity from a plane through the confident neighbours (after hole filling);
+    # shadow_graph_cut: their cost curves also scaled by the mask's weight for Eq. 12
+    shadow_fill: bool = True  # measured on the tuned set: assets/docs/depth.md, robust costs
+    shadow_graph_cut: bool = False
+    shadow_dark_level: float = 0.25
     tau_noise_factor: float = 16.0  # τ1 = factor x sqrt(2) σ, capped at tau1 (ours, measured)
     # cost volumes (Eq. 5-11)
     cost: str = "mu"  # "mu" (Eq. 11), "mu1" (Eq. 6 only), "jeon" (SAD + |∇| difference)
@@ -132,6 +141,7 @@ class DepthConfig:
     alpha_mu: float = 0.5  # ours (the paper gives none)
     zncc_weight: float = 0.85  # ours, measured: share of a ZNCC term in C_μ (depth.estimation.zncc)
     zncc_radius: int = 2  # its window half-width (px)
+    zncc_sample_weights: bool = False  # the per-sample weights (sample_weights) weigh the ZNCC term too
     zncc_view_step: int = 2  # ours, measured: ZNCC over the views whose offsets are multiples of this (1: all)
     zncc_min_views: int = 16  # ... unless that leaves fewer views than this: then all of them
     zncc_min_size_px: int = 96  # ours, measured: no ZNCC term on smaller views (worse at 39-80 px)
@@ -234,6 +244,8 @@ class DepthConfig:
                 raise DepthError(f"DepthConfig.{name} must lie in [0, 1), got {getattr(self, name)!r}")
         if self.smooth_truncation is not None and not self.smooth_truncation > 0:
             raise DepthError(f"DepthConfig.smooth_truncation must be > 0 or None, got {self.smooth_truncation!r}")
+        if not 0.0 < self.shadow_dark_level < 1.0:
+            raise DepthError(f"DepthConfig.shadow_dark_level must lie in (0, 1), got {self.shadow_dark_level!r}")
         if self.photometric not in FLAT_FIELD_MODES:
             raise DepthError(f"DepthConfig.photometric must be one of {FLAT_FIELD_MODES}, got {self.photometric!r}")
         if self.hole_fill_mode not in HOLE_FILL_MODES:
@@ -674,7 +686,7 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
 
             c_zncc = zncc_cost_volume(views, disparities, zncc_views, config.zncc_radius, sigma,
                                       "cubic" if shift_method == "cubic" else "phase", zncc_weights,
-                                      _threads(config))
+                                      _threads(config), weights if config.zncc_sample_weights else None)
             return blend_zncc(volume, c_zncc, config.zncc_weight)
 
         evidence_volume = volume if config.uncertainty else None  # z_std_m's evidence: the paper's C_μ
@@ -691,17 +703,33 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
         volume, evidence_volume = timer.run("filter", filtered)
     anchor, inliers, confidence = timer.run("confidence",
                                             lambda: confident_labels(volume, config.confidence_quantile))
+    gc_volume, shadow_w = volume, None
+    if config.shadow_fill or (config.shadow_graph_cut and config.graph_cut):
+        def shadow():
+            from depth.estimation.texture_confidence import shadow_confidence
+
+            weight, shadow_sigma = shadow_confidence(views[lf_n.centre_index], sigma, config.shadow_dark_level)
+            diagnostics["shadow"] = {"low_share": float(np.mean(weight < 0.5)), "noise_sigma": shadow_sigma}
+            return None if float(weight.min()) >= 1.0 else weight
+
+        shadow_w = timer.run("shadow", shadow)
+    if shadow_w is not None and config.shadow_graph_cut and config.graph_cut:
+        from depth.estimation.texture_confidence import apply_data_confidence
+
+        gc_volume = apply_data_confidence(volume, shadow_w)
+        inliers = inliers & (shadow_w >= 0.5)
     diagnostics["inlier_share"] = float(inliers.mean())
     labels = anchor
     if config.graph_cut:
         def cut():
-            return graph_cut(volume, anchor, inliers, config.lambda1, config.lambda2,
+            return graph_cut(gc_volume, anchor, inliers, config.lambda1, config.lambda2,
                              config.smooth_truncation, config.gc_cycles)
 
         labels = timer.run("graph_cut", cut)
-        energy = {k: eq12_energy(lab, volume, anchor, inliers, config.lambda1, config.lambda2,
+        energy = {k: eq12_energy(lab, gc_volume, anchor, inliers, config.lambda1, config.lambda2,
                                  config.smooth_truncation) for k, lab in (("wta", anchor), ("graph_cut", labels))}
         diagnostics["eq12_energy"] = energy
+    del gc_volume
     if config.weighted_median:
         labels = timer.run("wmf", lambda: weighted_median_filter(labels, n_labels, ref,
                                                                  config.wmf_radius, config.wmf_eps))
@@ -728,6 +756,10 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
             return hole_fill(disparity, mask, config.hole_window, config.hole_fill_mode, confidence)
 
         disparity = timer.run("hole_fill", refine)
+    if shadow_w is not None and config.shadow_fill:
+        from depth.estimation.texture_confidence import fill_from_confident
+
+        disparity = timer.run("shadow_fill", lambda: fill_from_confident(disparity, shadow_w))
     if config.curvature_calibration:
         disparity = timer.run("curvature", lambda: _apply_curvature(disparity, config.curvature_calibration))
     dpd = config.depth_per_disparity_m or float(lf.metadata.get("depth_per_disparity_m",

@@ -3,9 +3,9 @@
 Every scene is :func:`depth.synthetic.lightfield.synthesize_lightfield` through
 :class:`depth.synthetic.camera.CameraModel`.  Two sets:
 
-* ``tuned`` - seeds 1, 2 and the default camera / light parameters: every parameter the
+* ``tuned`` - seeds 1, 2, 3 and the default camera / light parameters: every parameter the
   pipeline has was chosen on these;
-* ``held_out`` - seeds 101, 102, another skin (deeper, denser furrows, shallower wrinkles),
+* ``held_out`` - seeds 101, 102, 103, another skin (deeper, denser furrows, shallower wrinkles),
   another camera (1.3° between views at 28 µm pixels, stronger vignetting, more exposure
   jitter and noise) and other lights (another azimuth, a lower grazing light, a flash closer
   to the lens, a stronger falloff).  Nothing was tuned on them; reports show both.
@@ -38,7 +38,7 @@ from depth.synthetic.skin_model import SkinParameters
 
 __all__ = ["SETS", "CAMERA_CASES", "LIGHT_CASES", "scene_config", "make_scene", "scene_metrics"]
 
-SETS = {"tuned": (1, 2), "held_out": (101, 102)}
+SETS = {"tuned": (1, 2, 3), "held_out": (101, 102, 103)}
 CAMERA_CASES = ("equal", "gain", "vignetted", "devignetted", "lenslet")
 LIGHT_CASES = ("diffuse", "grazing", "flash", "falloff")
 #: Subsurface blur of the albedo in every scene (m): skin is translucent.

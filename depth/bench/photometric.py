@@ -87,7 +87,8 @@ def lytro_check(path: Path, reference: Path | None = None) -> dict[str, Any]:
             "today + flat-field (poly)": {**TODAY, **LYTRO_RANGE, "photometric": "poly"},
             "round-1 default, swept range": dict(ROUND1),
             "new default, same range": dict(LYTRO_RANGE),
-            "new default, swept range": {}}
+            "new default, swept range": {},
+            "new default without the shadow fill": {"shadow_fill": False}}
     maps, info = {}, {}
     for name, overrides in runs.items():
         with warnings.catch_warnings(record=True) as caught:
@@ -96,11 +97,14 @@ def lytro_check(path: Path, reference: Path | None = None) -> dict[str, Any]:
         info[name] = {"time_s": diag["total_time_s"], "cpu_s": diag["total_cpu_s"], "range_px": [diag["disp_min"], diag["disp_max"]],
                       "n_labels": diag["n_labels"], "range_source": diag["range_source"],
                       "excluded_views": diag.get("excluded_views", {}), "warnings": [str(w.message) for w in caught],
-                      "photometric": diag.get("photometric")}
+                      "photometric": diag.get("photometric"),
+                      "shadow_low_share": diag.get("shadow", {}).get("low_share", 0.0)}
     out: dict[str, Any] = {"runs": info, "agreement_with_today": {k: _agreement(maps["today"], m)
                                                                   for k, m in maps.items() if k != "today"},
                            "new_vs_round1": _agreement(maps["round-1 default, swept range"],
-                                                       maps["new default, swept range"])}
+                                                       maps["new default, swept range"]),
+                           "shadow_fill_vs_off": _agreement(maps["new default without the shadow fill"],
+                                                            maps["new default, swept range"])}
     if reference is not None:  # the map main's own code wrote, to show that "today" is today's
         _, extra = load_heightfield_arrays(reference)
         out["today_vs_main_output"] = _agreement(extra["disparity"], maps["today"])
@@ -141,6 +145,14 @@ def _markdown(result: dict[str, Any]) -> str:
             lines.append(f"New default against the round-1 default (both with the swept range): Spearman "
                          f"{a['spearman']:.4f}, median |Δd| {a['median_abs_diff_px']:.4f} px, 95th percentile "
                          f"{a['p95_abs_diff_px']:.4f} px.")
+        if "shadow_fill_vs_off" in lytro:
+            a = lytro["shadow_fill_vs_off"]
+            lines.append(f"New default with the shadow fill against the same without it: Spearman {a['spearman']:.4f}, "
+                         f"median |Δd| {a['median_abs_diff_px']:.2e} px, "
+                         f"95th percentile {a['p95_abs_diff_px']:.2e} px, "
+                         f"bit-identical {a['identical']}; shadow mask: "
+                         f"{lytro['runs']['new default, swept range'].get('shadow_low_share', 0.0):.4f} of the pixels "
+                         "below weight 0.5.")
         if "today_vs_main_output" in lytro:
             a = lytro["today_vs_main_output"]
             lines.append(f"Today's configuration in this code against the map main's code wrote: "

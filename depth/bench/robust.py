@@ -29,17 +29,25 @@ from depth.report import markdown_table, write_report
 
 __all__ = ["run_method", "camera_benchmark", "lighting_benchmark", "lighting_summary", "main"]
 
-METHODS = ("paper", "fast", "plain_wta", "wta_mu1", "jeon")
+#: Named variants of a preset, one switch off, so that what a mechanism does is measured in the same run.
+VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {"paper_no_shadow_fill": ("paper", {"shadow_fill": False})}
+METHODS = ("paper", "fast", "plain_wta", "wta_mu1", "jeon", *VARIANTS)
 DEFAULT_METHODS = ("paper", "fast", "plain_wta")
 REPORTS_DIR = Path("assets/docs/reports")
 
 
 def run_method(lf, method: str, **overrides) -> tuple[np.ndarray, dict[str, Any]]:
-    """One estimate and its metrics (with time) against the light field's ground truth."""
+    """One estimate and its metrics (with time) against the light field's ground truth.
+
+    ``method``: a preset of :data:`depth.pipeline.PRESETS` or one of :data:`VARIANTS`.
+    """
     import warnings
 
     from depth.pipeline import DepthWarning
 
+    if method in VARIANTS:
+        method, switched = VARIANTS[method]
+        overrides = {**switched, **overrides}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DepthWarning)
         disparity, _, diag = estimate(lf, preset(method, **overrides), track_memory=False)
@@ -171,7 +179,7 @@ def _lighting_markdown(result: dict[str, Any]) -> str:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS), choices=METHODS)
     parser.add_argument("--robust-size", type=int, default=128, help="view size (px) of the scenes")
-    parser.add_argument("--seeds-per-set", type=int, default=2, choices=(1, 2))
+    parser.add_argument("--seeds-per-set", type=int, default=2, choices=(1, 2, 3))
     parser.add_argument("--sets", nargs="+", default=list(SETS), choices=list(SETS))
 
 

@@ -46,7 +46,7 @@ def collect(which: str, size: int = 96, seeds: Sequence[int] | None = None, quie
     """Per scene: evidence, disparity, label step and the truth (inner region kept at use)."""
     from tqdm import tqdm
 
-    seeds = SETS[which] if seeds is None else seeds
+    seeds = SETS[which][:2] if seeds is None else seeds  # the calibration's two seeds per set
     out = []
     jobs = [(seed, case, light, views) for seed in seeds for case, light, views in SCENES]
     for seed, case, light, views in tqdm(jobs, desc=f"uncertainty {which}", disable=quiet):

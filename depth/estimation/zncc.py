@@ -130,7 +130,8 @@ def local_zncc(a: np.ndarray, b: np.ndarray, radius: int = 2, noise_sigma: float
 
 def zncc_cost_volume(views: np.ndarray, disparities: np.ndarray, offsets: Sequence[tuple[int, int]],
                      radius: int = 2, noise_sigma: float = 0.0, shift_method: str = "cubic",
-                     view_weights: dict[tuple[int, int], float] | None = None, threads: int = 1) -> np.ndarray:
+                     view_weights: dict[tuple[int, int], float] | None = None, threads: int = 1,
+                     sample_weights: np.ndarray | None = None) -> np.ndarray:
     """C_ZNCC (L, H, W) float32 in [0, 1]: the mean over ``offsets`` of (1 - ZNCC) / 2 per label.
 
     ``views`` (U, V, H, W, 3) float32 in [0, 1]; ``disparities`` (L,) px.  ``shift_method``:
@@ -142,6 +143,8 @@ def zncc_cost_volume(views: np.ndarray, disparities: np.ndarray, offsets: Sequen
     mean validity, so a lenslet camera's nearly blind corner views hardly count).  ``threads``:
     labels are computed on that many threads (OpenCV and NumPy release the GIL; each label's
     slice is summed over the views in the same order, so the result does not depend on it).
+    ``sample_weights`` (U, V, H, W) in the centre view's frame (``depth.estimation.photometric.
+    sample_weights``, the same at every label) weigh each view's ZNCC per pixel as well.
     """
     if shift_method not in ("phase", "cubic"):
         raise ValueError(f"ZNCC shift must be 'phase' or 'cubic', got {shift_method!r}")
@@ -164,22 +167,32 @@ def zncc_cost_volume(views: np.ndarray, disparities: np.ndarray, offsets: Sequen
     for du, dv in offsets:
         if weights[(du, dv)] > 0:
             image = _grey(views[uc + du, vc + dv])
-            shifters.append((du, dv, np.float32(weights[(du, dv)]),
+            wv = np.float32(weights[(du, dv)])
+            if sample_weights is not None:
+                wv = (wv * sample_weights[uc + du, vc + dv]).astype(np.float32)
+            shifters.append((du, dv, wv,
                              PhaseShifter(image, max_shift) if shift_method == "phase" else CubicShifter(image, max_shift)))
+    if sample_weights is not None:
+        total = np.maximum(sum(wv for _, _, wv, _ in shifters), np.float32(1e-6))
 
     def label(k: int) -> None:  # one label's slice, all views (threads write disjoint slices)
         d = float(disparities[k])
         tmp = np.empty((h, w), np.float32)
         for du, dv, wv, shifter in shifters:
             cov = _zncc_against(ref, mu_a, inv_sd_a, shifter.shift(-d * du, -d * dv), radius, s2, tmp)
-            if wv != 1.0:
+            if np.ndim(wv) or wv != 1.0:
                 cov *= wv
             out[k] += cov  # the (weighted) sum of ZNCC over views
 
     run_strips(label, range(disparities.size), threads)
     # (1 - mean ZNCC) / 2, clipped against rounding (Cauchy-Schwarz bounds |ZNCC| by 1)
-    np.clip(out, -total, total, out=out)
-    out *= np.float32(-0.5 / total)
+    if sample_weights is not None:
+        out /= total
+        np.clip(out, -1.0, 1.0, out=out)
+        out *= np.float32(-0.5)
+    else:
+        np.clip(out, -total, total, out=out)
+        out *= np.float32(-0.5 / total)
     out += np.float32(0.5)
     return out
 

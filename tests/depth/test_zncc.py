@@ -93,3 +93,24 @@ def test_a_flat_window_without_noise_is_no_match_not_nan():
     views = np.stack([np.stack([flat[..., None].repeat(3, -1)] * 3)] * 3)
     vol = zncc_cost_volume(views, np.linspace(-0.5, 0.5, 5), [(0, 1), (1, 0)], radius=2, noise_sigma=0.0)
     assert np.all(np.isfinite(vol)) and np.abs(vol - 0.5).max() < 0.01  # ZNCC ~0: neither match nor anti-match
+
+
+def test_per_sample_weights_leave_out_a_corrupted_view_where_they_are_zero():
+    tex, d, n = _texture(), 0.6, 3
+    disp = np.full(tex.shape[:2], d, np.float32)
+    views = np.stack([np.stack([warp_view(tex, disp, u - 1, v - 1) for v in range(n)]) for u in range(n)])
+    offsets = [(u - 1, v - 1) for u in range(n) for v in range(n) if (u, v) != (1, 1)]
+    labels = np.linspace(-1.0, 1.0, 21)
+    clean = zncc_cost_volume(views, labels, offsets, radius=2, noise_sigma=0.003)
+    ones = np.ones(views.shape[:4], np.float32)
+    np.testing.assert_allclose(zncc_cost_volume(views, labels, offsets, 2, 0.003, sample_weights=ones), clean,
+                               atol=1e-5)
+    corrupted = views.copy()
+    corrupted[0, 0] = _texture(seed=5)  # one view sees something else entirely (a moving sheen, say)
+    spoiled = zncc_cost_volume(corrupted, labels, offsets, 2, 0.003)
+    weights = ones.copy()
+    weights[0, 0] = 0.0
+    mended = zncc_cost_volume(corrupted, labels, offsets, 2, 0.003, sample_weights=weights)
+    assert np.abs(spoiled - clean).max() > 0.02  # it moved the volume ...
+    others = [o for o in offsets if o != (-1, -1)]
+    np.testing.assert_allclose(mended, zncc_cost_volume(views, labels, others, 2, 0.003), atol=1e-5)  # ... not now

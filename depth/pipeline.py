@@ -258,8 +258,9 @@ class DepthConfig:
 
 
 #: The published costs as they are: Eq. 5's phase shift, no flat-fielding, no sample weights, Jeon et al.'s τ, no
-#: ZNCC term (and round 1's padding of a swept range, so the baselines stay as they were measured).
+#: shadow fill, no ZNCC term (and round 1's padding of a swept range, so the baselines stay as they were measured).
 PUBLISHED_COSTS: dict[str, Any] = {"photometric": "none", "sample_weights": False, "tau_from_noise": False,
+                                   "shadow_fill": False,
                                    "noise_weights": False, "shift_method": "phase", "zncc_weight": 0.0,
                                    "range_min_pad_px": 0.08}  # the baselines' swept range as before round 2
 

@@ -148,10 +148,11 @@ def run_benchmark(size: int = 160, seeds: Sequence[int] = (1, 2), methods: Seque
 LYTRO_RUNS = {"paper (auto shift, the default)": ("paper", {}),
               "paper, cubic shift": ("paper", {"shift_method": "cubic"}),
               "paper, round-1 default of issue 10 (no ZNCC term)": ("paper", {"zncc_weight": 0.0,
-                                                                             "range_min_pad_px": 0.08}),
+                                                                             "range_min_pad_px": 0.08,
+                                                                             "shadow_fill": False}),
               "paper as before issue 10 (phase, no flat-field, given range)": ("paper", {
                   "shift_method": "phase", "photometric": "none", "tau_from_noise": False, "hole_fill_mode": "raise",
-                  "zncc_weight": 0.0, "gc_cycles": 2, "disp_min": -0.3, "disp_max": 0.3}),
+                  "zncc_weight": 0.0, "gc_cycles": 2, "disp_min": -0.3, "disp_max": 0.3, "shadow_fill": False}),
               "fast (inner 5x5 views)": ("fast", {})}
 
 

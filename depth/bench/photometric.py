@@ -41,10 +41,10 @@ CASES = ("equal", "gain", "vignetted", "devignetted")
 #: The paper preset of main before issue 10, in this code's terms.
 TODAY = {"photometric": "none", "shift_method": "phase", "tau_from_noise": False, "sample_weights": False,
          "noise_weights": False, "zncc_weight": 0.0, "range_min_pad_px": 0.08, "gc_cycles": 2,
-         "hole_fill_mode": "raise", "exclude_bad_views": False}
+         "hole_fill_mode": "raise", "exclude_bad_views": False, "shadow_fill": False}
 LYTRO_RANGE = {"disp_min": -1.0, "disp_max": 2.5, "n_labels": 36}
 #: The default of issue 10's first round (no ZNCC term), in this code's terms.
-ROUND1 = {"zncc_weight": 0.0, "range_min_pad_px": 0.08}
+ROUND1 = {"zncc_weight": 0.0, "range_min_pad_px": 0.08, "shadow_fill": False}
 
 
 def alternatives(size: int = 96, quiet: bool = False) -> list[dict[str, Any]]:

@@ -101,11 +101,11 @@ def _plane_fit(disparity: np.ndarray, weight: np.ndarray, sigma_px: float) -> tu
     """First-order normalised convolution: the weighted LS plane's value at each pixel, and the
     window's confident weight as a share of a fully confident window (certainty).
 
-    Scales above 4 px are computed on the maps area-downsampled to a 4 px scale and the results
+    Every scale is computed on the maps area-downsampled to a 2 px scale and the results
     interpolated back (bilinear): the plane's value is as smooth as its window.
     """
     h, w = disparity.shape
-    factor = max(1, int(sigma_px // 4))
+    factor = max(1, int(sigma_px // 2))
     c = weight.astype(np.float32)
     cd = c * disparity.astype(np.float32)
     if factor > 1:

@@ -92,7 +92,7 @@ def test_the_pipeline_changes_only_shadowed_pixels_and_nothing_under_diffuse_lig
                                         grazing_elevation_deg=10.0))
     on, _, diag = estimate(low, preset("paper"), track_memory=False)
     off, _, _ = estimate(low, preset("paper", shadow_fill=False), track_memory=False)
-    weight, _ = shadow_confidence(low.centre_view.astype(np.float32) / 255.0, diag["noise_sigma"])
+    weight, _ = shadow_confidence(low.centre_view, diag["noise_sigma"])
     assert diag["shadow"]["low_share"] > 0.02 and "shadow_fill" in diag["stages"]
     changed = on != off
     assert changed.any() and not changed[weight >= 1.0].any()

@@ -12,16 +12,14 @@ The parameters of the shadow fill were chosen on these; the held-out set is neve
 from __future__ import annotations
 
 import argparse
-import sys
 from dataclasses import replace
-from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
 from depth.bench.cases import SETS, scene_config
-from depth.bench.robust import REPORTS_DIR, run_method
-from depth.report import markdown_table, write_report
+from depth.bench.robust import run_method
+from depth.report import add_report_option, command_line, markdown_table, publish_report
 from depth.synthetic.lightfield import synthesize_lightfield
 
 __all__ = ["VARIANTS", "LIGHTS", "dev_scene", "choices", "shadow_stage_cost", "main"]
@@ -133,15 +131,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m depth.bench.robust_choices", description=__doc__.split("\n")[0])
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--size", type=int, default=128, help="view size (px)")
-    parser.add_argument("--out-dir", type=Path, default=REPORTS_DIR)
     parser.add_argument("--quiet", action="store_true")
+    add_report_option(parser, "depth_robust_choices.md")
     args = parser.parse_args(argv)
     result = choices(args.variants, args.size, args.quiet)
     result["stage_cost"] = shadow_stage_cost()
-    path, _ = write_report(args.out_dir / "depth_robust_choices.md",
-                           "Robust-cost choices, tuned set (issue 10, round 3)", _markdown(result), result,
-                           command="python -m depth.bench.robust_choices " + " ".join(sys.argv[1:] if argv is None else argv))
-    print(path.read_text())
+    publish_report(args.report, "Robust-cost choices, tuned set (issue 10, round 3)", _markdown(result), result,
+                   command=command_line("python -m depth.bench.robust_choices", argv))
     return 0
 
 

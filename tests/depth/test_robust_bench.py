@@ -18,7 +18,7 @@ def lit_maps():
 
 def test_paired_lighting_bounds_on_a_small_case(lit_maps):
     summary = lighting_summary(*lit_maps)
-    # measured 0.54 / 0.47 and 0.030 / 0.026 px; the targets are 1.5x and 0.04 px
+    # measured 0.53 / 0.52 (flash / grazing) and 0.029 / 0.021 px; the targets are 1.5x and 0.04 px
     assert max(summary["mse_ratio_to_diffuse"].values()) <= 1.5
     assert max(summary["map_rms_diff_px"].values()) <= 0.04
     assert set(summary["map_rms_diff_px"]) == {"diffuse-flash", "diffuse-grazing", "flash-grazing"}

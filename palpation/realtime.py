@@ -48,7 +48,7 @@ import time
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import TYPE_CHECKING, Any, Iterator
 
 import numpy as np
 
@@ -56,6 +56,9 @@ from depth.estimation.heightfield import Heightfield
 from palpation.params import non_negative
 from palpation.shared_state import (LIVE_STATE, POINTER_STATE, STATUS_FAULTED, STATUS_RUNNING, STATUS_STARTING,
                                     STATUS_STOPPED, SeqlockRecord, SharedArray)
+
+if TYPE_CHECKING:
+    from palpation.tissue import TissueParams
 
 __all__ = ["ServoProcess", "ServoStartError", "yield_cpu_to_servo", "VIEWER_NICE", "ServoSpec", "ServoResult", "LoopStats", "PARAMETERS", "ON_TIME_BOUND_S",
            "lateness_summary"]
@@ -88,7 +91,9 @@ class ServoSpec:
     (``None``: not recorded); ``duration_s``: stop by itself after this long (``None``: run
     until stopped); ``keep_lateness_ticks``: how many per-tick lateness values to return;
     ``tissue``: what lies under the surface, as ``palpate --tissue`` takes it (``rigid``,
-    ``skin`` or a tissue file; :func:`palpation.tissue.tissue_from_option`).
+    ``skin`` or a tissue file; :func:`palpation.tissue.tissue_from_option`), or the
+    :class:`~palpation.tissue.TissueParams` the caller already parsed from it (so a file is
+    read once, by the process that checked it).
     """
 
     device_uri: str
@@ -107,7 +112,7 @@ class ServoSpec:
     device_factory: str | None = None
     heightfield_path: str | None = None
     fifo: bool = True
-    tissue: str = "rigid"
+    tissue: str | TissueParams = "rigid"
 
 
 @dataclass

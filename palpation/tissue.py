@@ -311,9 +311,12 @@ def load_tissue(path: str | os.PathLike) -> TissueParams:
     return parse_tissue(data, where=f"tissue file {path}")
 
 
-def tissue_from_option(text: str | None) -> TissueParams | None:
+def tissue_from_option(text: str | TissueParams | None) -> TissueParams | None:
     """A ``--tissue`` value: ``'rigid'`` (or ``None``) -> ``None`` (the rigid wall); ``'skin'`` -> the
-    default :class:`TissueParams`; anything else is a tissue file (:func:`load_tissue`)."""
+    default :class:`TissueParams`; anything else is a tissue file (:func:`load_tissue`).  Parameters
+    already parsed (a :class:`TissueParams`) are returned as they are."""
+    if isinstance(text, TissueParams):
+        return text
     if text is None or text == "rigid":
         return None
     if text == "skin":

@@ -164,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
                 hf, args.device or "mouse", record_dir=args.record, heightfield_path=str(hf_path),
                 stiffness_n_per_m=None if args.stiffness_n_per_mm is None else args.stiffness_n_per_mm * 1e3,
                 friction=args.friction, height_gain=args.height_gain, scale=args.scale,
-                tissue=tissue_option,
+                tissue=tissue if tissue is not None else "rigid",  # parsed once, here
             )
             try:
                 servo.start()

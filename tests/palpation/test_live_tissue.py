@@ -36,7 +36,7 @@ class HeldStylus(HapticDevice):
         pass
 
 
-def _press(hf: Heightfield, tissue: str, depth_m: float) -> tuple[float, LiveLoop]:
+def _press(hf: Heightfield, tissue, depth_m: float) -> tuple[float, LiveLoop]:
     spec = ServoSpec(device_uri="held", heightfield=("unused", hf.z.shape, "float32"), spacing_m=hf.spacing_m,
                      live_name="unused", tissue=tissue)
     loop = LiveLoop(hf, spec)
@@ -63,6 +63,20 @@ def test_the_live_session_feels_the_tissue_it_is_given():
     soft, soft_loop = _press(hf, "skin", 0.1e-3)
     assert rigid_loop.servo.tissue is None and soft_loop.servo.tissue is not None
     assert rigid > 0.05 and 0.0 < soft < 0.8 * rigid, (rigid, soft)
+
+
+def test_parsed_tissue_parameters_reach_the_loop_without_a_second_read(tmp_path):
+    from palpation.tissue import load_tissue
+
+    path = tmp_path / "soft.json"
+    path.write_text('{"probe_radius_mm": 2.0}')
+    params = load_tissue(path)
+    path.unlink()  # a second read of the file (the servo process parsing it again) would now fail
+    skin = generate_skin((48, 48), 60e-6, seed=2)
+    hf = Heightfield(skin.height_m, skin.spacing_m)
+    soft, loop = _press(hf, params, 0.1e-3)
+    assert loop.tissue_params is params and loop.servo.tissue is not None
+    assert 0.0 < soft
 
 
 def test_a_bad_tissue_option_is_refused_before_the_loop_runs(tmp_path):

@@ -121,8 +121,9 @@ class LiveLoop:
                                                   self.heightfield.z_std_m)
         self.surface = build_surface(self.heightfield, self.scene, SurfaceParams(), bandlimited=self._bandlimited)
         # tabulated for this placement, again on a new height gain: about 1 ms for the default skin,
-        # up to about 0.5 s with a file's inclusions (between ticks: the force deadline zeroes the
-        # device meanwhile and the new loop re-engages, so the session pauses but stays safe)
+        # up to about 0.4 s with a file's inclusions the first time and some 15 ms on a new height gain
+        # (the per-node law is cached: palpation.tissue._node_force); between ticks, the force deadline
+        # zeroes the device meanwhile and the new loop re-engages, so a pause stays safe
         if self.tissue_params is not None:
             self.tissue = build_tissue(self.tissue_params, self.scene.z_scale, info, origin_m=self.scene.origin_m[:2],
                                        scale=self.scene.scale, extent_m=self.heightfield.extent_m)

@@ -62,6 +62,7 @@ Parameter sources are given in :class:`TissueParams` and ``assets/docs/tissue.md
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass, field
@@ -450,6 +451,20 @@ def _clamped_tables(force: np.ndarray, step_m: float, max_slope: float) -> tuple
     return f.tolist(), u.tolist()
 
 
+@functools.lru_cache(maxsize=8192)
+def _node_force(params: TissueParams, delta_top_m: float, n_steps: int, slices: int, x_mm: float,
+                y_mm: float) -> np.ndarray:
+    """The law at one grid node, indentations ``linspace(0, delta_top_m, n_steps)`` (N, read-only).
+
+    It does not depend on the height gain (``z_scale`` enters only the clamping of
+    :func:`_clamped_tables`), so a live session that changes the gain re-tabulates from here
+    in milliseconds instead of re-integrating the kernel at every node (about 0.3 s with inclusions).
+    """
+    force = force_at_indentation(params, np.linspace(0.0, delta_top_m, n_steps), x_mm, y_mm, slices=slices)
+    force.setflags(write=False)
+    return force
+
+
 def build_tissue(params: TissueParams, z_scale: float, info: DeviceInfo, period_s: float | None = None,
                  origin_m: tuple[float, float] = (0.0, 0.0), scale: float = 1.0,
                  extent_m: tuple[float, float] | None = None, n_steps: int = 96,
@@ -492,7 +507,7 @@ def build_tissue(params: TissueParams, z_scale: float, info: DeviceInfo, period_
                 x_mm, y_mm = i * spacing * 1e3, j * spacing * 1e3
                 near = any(math.hypot(x_mm - c.x_mm, y_mm - c.y_mm) * 1e-3 < c.radius_mm * 1e-3 + reach
                            for c in params.inclusions)
-                f, u = _clamped_tables(force_at_indentation(params, delta, x_mm, y_mm, slices), step_m,
+                f, u = _clamped_tables(_node_force(params, delta_top, n_steps, slices, x_mm, y_mm), step_m,
                                        max_slope) if near else base_tables
                 forces.append(tuple(f))
                 energies.append(tuple(u))

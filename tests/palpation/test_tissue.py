@@ -319,3 +319,17 @@ def test_a_nan_trip_mid_press_keeps_the_skin_state_and_the_envelope_re_engages(h
         loop.step(*clock.wait())  # the next tick carries on from the kept state
         assert loop.proxy.contact and loop.proxy.viscous_m != loop.tissue.rest
         assert not loop.safety.engaged  # deep in the skin: the engage rule holds the force at zero
+
+
+def test_a_new_height_gain_retabulates_from_the_cached_node_law_to_the_same_tables():
+    from palpation.tissue import _node_force
+
+    params = TissueParams(inclusions=(Inclusion(x_mm=1.0, y_mm=1.0, radius_mm=0.5, depth_mm=1.0),))
+    info = load_profile("sim")
+    _node_force.cache_clear()
+    fresh = build_tissue(params, 2.0, info, extent_m=(3e-3, 3e-3), max_nodes=8)
+    build_tissue(params, 1.0, info, extent_m=(3e-3, 3e-3), max_nodes=8)
+    hits_before = _node_force.cache_info().hits
+    again = build_tissue(params, 2.0, info, extent_m=(3e-3, 3e-3), max_nodes=8)
+    assert _node_force.cache_info().hits > hits_before  # the kernel was not integrated again
+    assert again.force_n == fresh.force_n and again.energy_j == fresh.energy_j and again.step_m == fresh.step_m

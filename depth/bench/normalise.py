@@ -12,9 +12,14 @@ held-out variant (``heldout``, :func:`depth.synthetic.skin_images.render_lightfi
 * ``normalise=X`` - views normalised by ``X`` for matching (the guide follows them);
 * ``guide=X`` - the input's views matched, ``X`` of the centre view as the guide of the filter
   and the texture mask;
-* ``chain`` - the paper's: views normalised by the fusion, the CGAN output as the guide.
+* ``chain`` - the paper's: views normalised by the fusion, the CGAN output as the guide;
+* ``normalise-shared[-...]`` / ``chain-shared[-...]`` - the CGAN's correction of the centre view
+  applied to every view (``normalise="cgan_shared"``, :mod:`depth.illumination.shared_correction`;
+  ``-gain-s8``: its ``correction`` and ``sigma_px``; none: its defaults), alone and with
+  ``guide="cgan"``.
 
-Also the band shift transfer of the CGAN and the fusion on centre views of these scenes.
+Also the band shift transfer of the CGAN and the fusion on centre views of these scenes (and of
+the shared correction between a view and its shifted copy, the centre's correction applied to both).
 Writes a report (Markdown + JSON, via :func:`depth.report.write_report`)::
 
     python -m depth.bench.normalise [--size 160] [--seeds 1 2] [--renderer cases-tuned] [--variants ...]
@@ -34,7 +39,7 @@ from depth.pipeline import DepthConfig, estimate
 from depth.lightfield.model import LightField
 from depth.synthetic.lightfield import LIGHTS, SynthConfig, synthesize_lightfield
 
-__all__ = ["VARIANTS", "LIGHTINGS", "RENDERERS", "DEFAULT_RENDERER", "render_scene", "run_benchmark", "texture_kept", "to_markdown", "main"]
+__all__ = ["VARIANTS", "LIGHTINGS", "RENDERERS", "DEFAULT_RENDERER", "SHARED_CANDIDATES", "render_scene", "run_benchmark", "texture_kept", "to_markdown", "main"]
 
 #: Lighting name -> SynthConfig overrides: the lights of :mod:`depth.synthetic.lightfield` (the depth
 #: benchmark's paired lighting: diffuse, directional, grazing, flash).
@@ -49,6 +54,19 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "guide-fusion": ("guide=fusion", {"guide": "fusion"}),
     "chain": ("chain (normalise=fusion, guide=cgan)", {"normalise": "fusion", "guide": "cgan"}),
 }
+#: The shared correction's candidates (``correction``, ``sigma_px``): the defaults of
+#: :mod:`depth.illumination.shared_correction` were chosen among them on the tuned set only.
+SHARED_CANDIDATES: dict[str, tuple[str, float]] = {
+    "gain-s0": ("gain", 0.0), "gain-s4": ("gain", 4.0), "gain-s16": ("gain", 16.0),  # the defaults: gain, 8 px
+    "tone-s0": ("tone", 0.0), "tone-s8": ("tone", 8.0), "ratio-s8": ("ratio", 8.0),
+}
+VARIANTS["normalise-shared"] = ("normalise=cgan_shared (gain, sigma 8 px: its defaults)", {"normalise": "cgan_shared"})
+VARIANTS["chain-shared"] = ("chain (normalise=cgan_shared, guide=cgan)", {"normalise": "cgan_shared", "guide": "cgan"})
+for _key, (_correction, _sigma) in SHARED_CANDIDATES.items():
+    _shared = {"normalise": "cgan_shared", "normalise_options": {"correction": _correction, "sigma_px": _sigma}}
+    VARIANTS[f"normalise-shared-{_key}"] = (f"normalise=cgan_shared ({_correction}, sigma {_sigma:g} px)", _shared)
+    VARIANTS[f"chain-shared-{_key}"] = (f"chain (cgan_shared {_correction}, sigma {_sigma:g} px; guide=cgan)",
+                                        {**_shared, "guide": "cgan"})
 _METRICS = ("mse_x100", "badpix_007", "badpix_003", "wrinkle_fidelity")
 
 
@@ -89,9 +107,26 @@ def _with_weights(overrides: dict[str, Any], weights: str | None) -> dict[str, A
         return overrides
     out = dict(overrides)
     for key in ("normalise", "guide"):
-        if out.get(key) in ("cgan", "fusion"):
-            out[f"{key}_options"] = {"weights": weights}
+        if out.get(key) in ("cgan", "fusion", "cgan_shared"):
+            out[f"{key}_options"] = {**out.get(f"{key}_options", {}), "weights": weights}
     return out
+
+
+def _shared_on_pairs(weights: str | None) -> Any:
+    """A stack of N images then their N shifted copies -> each pair through ``cgan_shared`` with the
+    unshifted image's correction applied to both (what two views of a light field receive)."""
+    from depth.illumination.normalise import normalise_views
+
+    options = {} if weights is None else {"weights": weights}
+
+    def method(stack: np.ndarray) -> np.ndarray:
+        n = len(stack) // 2
+        out = np.empty_like(stack)
+        for i in range(n):
+            out[i], out[n + i] = normalise_views(np.stack([stack[i], stack[n + i]]), "cgan_shared", centre=0, **options)
+        return out
+
+    return method
 
 
 def run_benchmark(size: int = 160, seeds: Sequence[int] = (1, 2), variants: Sequence[str] = tuple(VARIANTS),
@@ -132,10 +167,14 @@ def run_benchmark(size: int = 160, seeds: Sequence[int] = (1, 2), variants: Sequ
                for light in lights}
     views = np.stack(centres)
     options = {} if weights is None else {"weights": weights}
-    transfer = ({m: shift_transfer(lambda v, m=m: normalise_views(v, m, **(options if m != "identity" else {})), views)
-                 for m in ("identity", "cgan", "fusion")}
-                if size >= 48 else None)  # the estimate leaves out a 16-px border
-    texture = texture_kept(views, weights=weights)
+    transfer = None
+    if size >= 48:  # the estimate leaves out a 16-px border
+        transfer = {m: shift_transfer(lambda v, m=m: normalise_views(v, m, **(options if m != "identity" else {})), views)
+                    for m in ("identity", "cgan", "fusion")}
+        if any(VARIANTS[v][1].get("normalise") == "cgan_shared" for v in variants):
+            transfer["cgan_shared (pairs)"] = shift_transfer(_shared_on_pairs(weights), views)
+    shared = any(VARIANTS[v][1].get("normalise") == "cgan_shared" for v in variants)
+    texture = texture_kept(views, ("cgan", "fusion", "cgan_shared") if shared else ("cgan", "fusion"), weights=weights)
     return {"size_px": size, "seeds": list(seeds), "renderer": renderer, "weights": weights,
             "lights": {k: (LIGHTINGS[k] if renderer == "lightfield" else {"light": k}) for k in lights}, "rows": rows,
             "summary": summary, "texture_kept": texture,
@@ -150,7 +189,7 @@ def texture_kept(views: np.ndarray, methods: Sequence[str] = ("cgan", "fusion"),
     shift; this says whether it is still the view's texture."""
     from scipy import ndimage
 
-    from depth.illumination.normalise import normalise_views
+    from depth.illumination.normalise import CENTRE_METHODS, normalise_views
     from depth.illumination.shift_transfer import BANDS, band_label
 
     grey_in = np.asarray(views, np.float64).mean(-1)
@@ -158,8 +197,13 @@ def texture_kept(views: np.ndarray, methods: Sequence[str] = ("cgan", "fusion"),
     radius = np.hypot(np.fft.fftfreq(rows)[:, None], np.fft.fftfreq(cols)[None, :])
     spec_in = np.abs(np.fft.fft2(grey_in)) ** 2
     out = {}
+    options = {} if weights is None else {"weights": weights}
     for m in methods:
-        grey = normalise_views(views, m, **({} if weights is None else {"weights": weights})).astype(np.float64).mean(-1)
+        if m in CENTRE_METHODS:  # each view with its own correction (the views are of different scenes)
+            out_views = np.concatenate([normalise_views(v[None], m, **options) for v in views])
+        else:
+            out_views = normalise_views(views, m, **options)
+        grey = out_views.astype(np.float64).mean(-1)
         spec = np.abs(np.fft.fft2(grey)) ** 2
         entry = {f"amplitude {band_label(b)}": float(np.sqrt(spec[:, (radius >= b[0]) & (radius < b[1])].mean()
                                                              / spec_in[:, (radius >= b[0]) & (radius < b[1])].mean()))

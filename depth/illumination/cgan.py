@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import functools
 import os
+from collections import OrderedDict
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -49,6 +50,7 @@ __all__ = [
     "GeneratorConfig", "DiscriminatorConfig", "UNetGenerator", "PatchDiscriminator", "CGANWeightsError",
     "init_weights", "save_generator", "load_generator", "run_generator", "cgan_views",
     "default_weights_path", "CHECKPOINT_FORMAT", "FILE_VERSION", "blur_downsample", "blur_upsample",
+    "apply_gain_fields", "exposure_scale", "cached_generator", "remember_single_view_output",
 ]
 
 #: Identifies a generator file of this project.
@@ -172,9 +174,9 @@ class UNetGenerator(nn.Module):
         """Input sizes must be multiples of this: 1 (any size; kept for callers of version 1)."""
         return 1
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def _features(self, x: torch.Tensor) -> torch.Tensor:
+        """The U-Net's full-resolution features (N, base_width, H, W), before the head."""
         mode = self.config.padding
-        inp = x
         skips = []
         for i, enc in enumerate(self.encoders):
             if i > 0:
@@ -186,33 +188,69 @@ class UNetGenerator(nn.Module):
             skip = skips.pop()
             x = up(blur_upsample(x, skip.shape[2:], mode))
             x = dec(torch.cat([x, skip], dim=1))
+        return x
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.config.output == "image":
-            return torch.tanh(self.head(x))
-        return self._apply_gain(inp, self.head(x))
+            return torch.tanh(self.head(self._features(x)))
+        return apply_gain_fields(x, *self._bounded_fields(self.head(self._features(x))))
 
-    def _apply_gain(self, inp: torch.Tensor, fields: torch.Tensor) -> torch.Tensor:
-        """``exp(a) * (x_n + eps)^exp(b) - eps`` per channel, ``a``, ``b`` the smoothed, bounded fields.
+    def fields(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The gain head's correction fields of ``x`` (N, C, H, W) in [-1, 1]: log gain ``a`` and
+        log tone exponent ``b``, each (N, C, H, W), smoothed and bounded.
 
-        ``x_n`` is the input in [0, 1] scaled to a mean of :data:`_REFERENCE_MEAN` per image (a
-        global exposure normalisation, which commutes with shifts).  The correction is a field of
-        gains and tone exponents, so the input's texture (and its parallax) passes through by
-        construction; the fields are smoothed by ``gain_smoothing`` binomial passes (sigma 1 px
-        each), so at 0.3 cycles/px they carry at most 17 % (one pass) of their own detail.  The
-        head's output is scaled by :data:`_GAIN_HEAD_SCALE` (a 10x learning rate for the fields,
-        which must reach log-gains of order 1) and its weights start at 0 (:func:`init_weights`):
-        the untrained generator returns ``x_n``.  Returned in [-1, 1] like the image head (unclipped).
+        ``forward(x) == apply_gain_fields(x, *fields(x))``; a caller may apply the same fields to
+        other images (:mod:`depth.illumination.shared_correction`: one view's correction for all
+        views of a light field).
+
+        Raises
+        ------
+        ValueError
+            The generator has the image head (``config.output == "image"``): it has no fields.
         """
+        if self.config.output != "gain":
+            raise ValueError(f"UNetGenerator.fields needs the gain head (config.output 'gain'), "
+                             f"this generator has {self.config.output!r}")
+        return self._bounded_fields(self.head(self._features(x)))
+
+    def _bounded_fields(self, head: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The head's output scaled by :data:`_GAIN_HEAD_SCALE`, smoothed (``gain_smoothing``
+        binomial passes, sigma 1 px each: at 0.3 cycles/px the fields carry at most 17 % (one pass)
+        of their own detail) and tanh-bounded to ``|a|, |b| <= _MAX_LOG_GAIN``.  The scale is a 10x
+        learning rate for the fields, which must reach log-gains of order 1; the head's weights start
+        at 0 (:func:`init_weights`): the untrained generator returns the exposure-normalised input."""
         c = self.config.out_channels
-        fields = fields * _GAIN_HEAD_SCALE
+        fields = head * _GAIN_HEAD_SCALE
         for _ in range(self.config.gain_smoothing):
             pad = nn.functional.pad(fields, (2, 2, 2, 2), mode=_pad_mode(self.config.padding, fields.shape[2:]))
             fields = nn.functional.conv2d(pad, _binomial_kernel(2 * c, 1.0, fields), groups=2 * c)
         log_gain = _MAX_LOG_GAIN * torch.tanh(fields[:, :c] / _MAX_LOG_GAIN)
-        exponent = torch.exp(_MAX_LOG_GAIN * torch.tanh(fields[:, c:] / _MAX_LOG_GAIN))
-        x01 = ((inp + 1.0) * 0.5).clamp(0.0, 1.0)
-        x01 = x01 * (_REFERENCE_MEAN / x01.mean(dim=(1, 2, 3), keepdim=True).clamp_min(_GAIN_EPS))
-        out01 = torch.exp(log_gain) * (x01 + _GAIN_EPS) ** exponent - _GAIN_EPS
-        return out01 * 2.0 - 1.0
+        log_exponent = _MAX_LOG_GAIN * torch.tanh(fields[:, c:] / _MAX_LOG_GAIN)
+        return log_gain, log_exponent
+
+
+def exposure_scale(inp: torch.Tensor) -> torch.Tensor:
+    """Per image (N, 1, 1, 1): the factor that brings ``inp`` (in [-1, 1]) to a mean of
+    :data:`_REFERENCE_MEAN` in [0, 1] (the gain head's global exposure normalisation)."""
+    x01 = ((inp + 1.0) * 0.5).clamp(0.0, 1.0)
+    return _REFERENCE_MEAN / x01.mean(dim=(1, 2, 3), keepdim=True).clamp_min(_GAIN_EPS)
+
+
+def apply_gain_fields(inp: torch.Tensor, log_gain: torch.Tensor, log_exponent: torch.Tensor,
+                      scale: torch.Tensor | float | None = None) -> torch.Tensor:
+    """The gain head's correction ``exp(a) * (x_n + eps)^exp(b) - eps`` per channel.
+
+    ``inp`` (N, C, H, W) in [-1, 1]; ``log_gain`` ``a`` and ``log_exponent`` ``b`` broadcast to it
+    (:meth:`UNetGenerator.fields`).  ``x_n`` is the input in [0, 1] times ``scale`` (default
+    :func:`exposure_scale` of ``inp``: each image scaled to a mean of :data:`_REFERENCE_MEAN`, a
+    global exposure normalisation, which commutes with shifts).  The correction is a field of gains
+    and tone exponents, so the input's texture (and its parallax) passes through by construction.
+    Returned in [-1, 1] like the image head (unclipped).
+    """
+    x01 = ((inp + 1.0) * 0.5).clamp(0.0, 1.0)
+    x01 = x01 * (exposure_scale(inp) if scale is None else scale)
+    out01 = torch.exp(log_gain) * (x01 + _GAIN_EPS) ** torch.exp(log_exponent) - _GAIN_EPS
+    return out01 * 2.0 - 1.0
 
 
 class PatchDiscriminator(nn.Module):
@@ -379,15 +417,53 @@ def run_generator(model: UNetGenerator, views: np.ndarray, batch_size: int = 8) 
     return out
 
 
+def cached_generator(weights: str | os.PathLike | None = None) -> UNetGenerator:
+    """The generator of ``weights`` (default: the bundled one, :func:`default_weights_path`), loaded
+    once per file and modification time."""
+    p = Path(weights) if weights is not None else default_weights_path()
+    if not p.is_file():
+        raise CGANWeightsError(f"CGAN weights file not found: {p}")
+    return _cached_generator(str(p.resolve()), p.stat().st_mtime_ns)
+
+
+#: The generator's outputs of the last few single views, keyed by (model, view bytes): the depth
+#: pipeline's chain (``normalise="cgan_shared"``, ``guide="cgan"``) runs the generator on the centre
+#: view once - the shared correction stores its centre output here and the guide finds it.
+_SINGLE_VIEW_OUTPUTS: "OrderedDict[tuple[int, str], tuple[UNetGenerator, np.ndarray]]" = OrderedDict()
+_SINGLE_VIEW_CACHE_SIZE = 2
+
+
+def _view_key(model: UNetGenerator, view: np.ndarray) -> tuple[int, str]:
+    import hashlib
+
+    view = np.ascontiguousarray(view, dtype=np.float32)
+    return id(model), f"{view.shape}:" + hashlib.blake2b(view.tobytes(), digest_size=16).hexdigest()
+
+
+def remember_single_view_output(model: UNetGenerator, view: np.ndarray, output: np.ndarray) -> None:
+    """Store ``model``'s output (H, W, C) of ``view`` (H, W, C), for :func:`cgan_views` of that view."""
+    key = _view_key(model, view)
+    _SINGLE_VIEW_OUTPUTS[key] = (model, np.array(output, dtype=np.float32))  # the model held: its id stays its own
+    _SINGLE_VIEW_OUTPUTS.move_to_end(key)
+    while len(_SINGLE_VIEW_OUTPUTS) > _SINGLE_VIEW_CACHE_SIZE:
+        _SINGLE_VIEW_OUTPUTS.popitem(last=False)
+
+
 def cgan_views(views: np.ndarray, weights: str | os.PathLike | None = None, batch_size: int = 8,
                **_: Any) -> np.ndarray:
     """The ``"cgan"`` method of :mod:`depth.illumination.normalise`: the generator applied to every view.
 
     ``weights`` defaults to the bundled generator (:func:`default_weights_path`); the loaded
-    model is cached per file.
+    model is cached per file.  A single view whose output is remembered
+    (:func:`remember_single_view_output`, bit-identical input) is not run again.
     """
-    p = Path(weights) if weights is not None else default_weights_path()
-    if not p.is_file():
-        raise CGANWeightsError(f"CGAN weights file not found: {p}")
-    model = _cached_generator(str(p.resolve()), p.stat().st_mtime_ns)
+    model = cached_generator(weights)
+    views = np.asarray(views, dtype=np.float32)
+    if views.ndim == 4 and views.shape[0] == 1:
+        key = _view_key(model, views[0])
+        if key in _SINGLE_VIEW_OUTPUTS:
+            return _SINGLE_VIEW_OUTPUTS[key][1][None].copy()
+        out = run_generator(model, views, batch_size=batch_size)
+        remember_single_view_output(model, views[0], out[0])
+        return out
     return run_generator(model, views, batch_size=batch_size)

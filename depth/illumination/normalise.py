@@ -15,7 +15,7 @@ import numpy as np
 
 from depth.lightfield.model import LightField
 
-__all__ = ["METHODS", "DEFAULT_METHOD", "LIGHTFIELD_OPTIONS", "normalise_views", "normalise_lightfield", "identity"]
+__all__ = ["METHODS", "DEFAULT_METHOD", "LIGHTFIELD_OPTIONS", "CENTRE_METHODS", "normalise_views", "normalise_lightfield", "identity"]
 
 
 def identity(views: np.ndarray, **options: Any) -> np.ndarray:
@@ -28,6 +28,8 @@ METHODS: dict[str, str] = {
     "identity": "depth.illumination.normalise:identity",
     "fusion": "depth.illumination.fusion:fusion_views",  # Sec. 3.2: CGAN + reflectance (bundled weights)
     "cgan": "depth.illumination.cgan:cgan_views",
+    # the centre view's CGAN correction applied to every view (parallax kept; issue 11)
+    "cgan_shared": "depth.illumination.shared_correction:cgan_shared_views",
     "reflectance": "depth.illumination.decomposition:reflectance_views",
     "tan-triggs": "depth.illumination.baselines:tan_triggs_views",
     "clahe": "depth.illumination.baselines:clahe_views",
@@ -51,6 +53,9 @@ DEFAULT_METHOD = "fusion"
 LIGHTFIELD_OPTIONS: dict[str, dict[str, Any]] = {
     "cidre": {"shared": True},
 }
+#: Methods that apply one view's correction to all: :func:`normalise_lightfield` tells them which
+#: (``centre=``, the centre view's index in the row-major flattened views).
+CENTRE_METHODS = ("cgan_shared",)
 
 
 def _method(name: str) -> Callable[..., np.ndarray]:
@@ -79,6 +84,8 @@ def normalise_lightfield(lf: LightField, method: str = DEFAULT_METHOD, **options
         return lf
     u, v, h, w, c = lf.views.shape
     options = {**LIGHTFIELD_OPTIONS.get(method, {}), **options}
+    if method in CENTRE_METHODS:
+        options.setdefault("centre", lf.centre_index[0] * v + lf.centre_index[1])
     out = normalise_views(lf.views.reshape(u * v, h, w, c), method, **options).reshape(u, v, h, w, c)
     meta = dict(lf.metadata, normalisation=method)
     return LightField(views=out, metadata=meta, ground_truth=lf.ground_truth, validity=lf.validity)

@@ -50,7 +50,7 @@ __all__ = [
     "GeneratorConfig", "DiscriminatorConfig", "UNetGenerator", "PatchDiscriminator", "CGANWeightsError",
     "init_weights", "save_generator", "load_generator", "run_generator", "cgan_views",
     "default_weights_path", "CHECKPOINT_FORMAT", "FILE_VERSION", "blur_downsample", "blur_upsample",
-    "apply_gain_fields", "exposure_scale", "cached_generator", "remember_single_view_output",
+    "apply_gain_fields", "exposure_scale", "cached_generator", "remember_single_view_output", "forget_generator_outputs",
 ]
 
 #: Identifies a generator file of this project.
@@ -447,6 +447,11 @@ def remember_single_view_output(model: UNetGenerator, view: np.ndarray, output: 
     _SINGLE_VIEW_OUTPUTS.move_to_end(key)
     while len(_SINGLE_VIEW_OUTPUTS) > _SINGLE_VIEW_CACHE_SIZE:
         _SINGLE_VIEW_OUTPUTS.popitem(last=False)
+
+
+def forget_generator_outputs() -> None:
+    """Empty the store of :func:`remember_single_view_output` (e.g. before timing a run)."""
+    _SINGLE_VIEW_OUTPUTS.clear()
 
 
 def cgan_views(views: np.ndarray, weights: str | os.PathLike | None = None, batch_size: int = 8,

@@ -63,7 +63,7 @@ def test_bundled_generator_centre_output_matches_cgan_and_the_guide_runs_it_once
     torch.set_num_threads(1)
     views = rng.uniform(0.2, 0.8, (3, 3, 32, 36, 3)).astype(np.float32)
     lf = LightField(views=views)
-    cgan._SINGLE_VIEW_OUTPUTS.clear()
+    cgan.forget_generator_outputs()
     per_view = cgan.run_generator(cgan.cached_generator(), lf.centre_view[None])[0]
     out = normalise_lightfield(lf, "cgan_shared", correction="tone", sigma_px=0.0)
     np.testing.assert_allclose(out.centre_view, per_view, atol=1e-5)  # the centre view gets the generator's output

@@ -3,9 +3,10 @@
 The paper (Ko et al. 2018, Sec. 3.1-3.2) matches CGAN-normalised views so that depth becomes
 insensitive to directional light.  Run on every view, the shipped gain-field generator
 (:class:`depth.illumination.cgan.UNetGenerator`, ``exp(a) * (x_n + eps)^exp(b) - eps``) costs
-depth: its tone exponent ``exp(b)`` (about 0.05-0.2 on the light-field views) compresses each view's
-texture, and its fields follow each view's own shading, so the views no longer differ only by
-their parallax (``assets/docs/illumination.md``, *Does the CGAN help depth?*).
+depth: its tone exponent ``exp(b)`` (far below 1 on the linear light-field views, which it maps
+towards the gamma-encoded references) compresses each view's texture, and its fields follow each
+view's own shading and texture, so the views no longer differ only by their parallax
+(``assets/docs/illumination.md``, *Does the CGAN help depth?*).
 
 This method runs the generator once, on the centre view, and applies that view's correction to
 every view - one pointwise function of position and intensity, the same for all views, so a
@@ -20,10 +21,16 @@ smooth.  ``correction`` (:data:`CORRECTIONS`):
   needs ``sigma_px`` > 0).
 
 ``sigma_px`` > 0 low-passes the field(s) with a Gaussian (log domain) first, leaving only
-illumination-scale structure.  A gain ``g`` is divided by its maximum where that exceeds 1 (a
-global factor, which matching ignores), so no sample is clipped that was not.  The defaults
-(:data:`DEFAULT_CORRECTION`, :data:`DEFAULT_SIGMA_PX`) were chosen on the tuned set of issue 10's
-paired-lighting benchmark only (``assets/docs/reports/bench_normalise.md``).
+illumination-scale structure: the generator's fields are smoothed by only one binomial pass (sigma
+1 px), so unsmoothed they carry the centre view's furrow-scale texture, which a shared field would
+imprint on every view at the same pixels (a pull towards disparity 0).  A gain ``g`` is divided by
+its maximum where that exceeds 1 (a global factor, which matching ignores), so no sample is clipped
+that was not; with ``keep_levels`` (default) samples that are clipped (peak >= ``SATURATION_LEVEL``)
+or black (<= ``BLACK_LEVEL``, :mod:`depth.estimation.photometric`) keep their value and no other
+sample is made black: the matching recognises both by their level (saturation weights, the
+choice of the shift, view exclusion), and a dimmed clipped sample would pass for a valid one.
+The defaults (:data:`DEFAULT_CORRECTION`, :data:`DEFAULT_SIGMA_PX`) were chosen on the tuned set of
+issue 10's paired-lighting benchmark only (``assets/docs/reports/bench_normalise.md``).
 
 The generator's output of the centre view is remembered
 (:func:`depth.illumination.cgan.remember_single_view_output`), so the depth pipeline's chain
@@ -123,15 +130,15 @@ def apply_shared_correction(views: np.ndarray, fields: dict[str, Any], centre_vi
             x_n = np.asarray(centre_view, np.float64) * fields["scale"]
             log_g = _low_pass(np.log(np.asarray(fields["output"], np.float64) + _EPS) - np.log(x_n + _EPS), sigma_px)
         log_g = log_g - max(0.0, float(log_g.max()))  # no gain above 1: nothing clipped that was not
-        out = np.clip(views * np.exp(log_g).astype(np.float32), 0.0, 1.0)
+        out = views * np.exp(log_g).astype(np.float32)  # in [0, 1]: views in [0, 1], gain in (0, 1]
     if keep_levels:  # the matching recognises clipped and black samples by their level (photometric.py)
         from depth.estimation.photometric import BLACK_LEVEL, SATURATION_LEVEL
 
         peak = views.max(axis=-1)
         kept = (peak >= SATURATION_LEVEL) | (peak <= BLACK_LEVEL)
-        out[kept] = views[kept]  # a clipped or black sample stays what it was
+        np.copyto(out, views, where=kept[..., None])  # a clipped or black sample stays what it was
         lifted = ~kept & (out.max(axis=-1) <= BLACK_LEVEL)  # no sample becomes black that was not
-        out[lifted] = np.maximum(out[lifted], np.float32(BLACK_LEVEL * 1.01))
+        np.maximum(out, np.float32(BLACK_LEVEL * 1.01), out=out, where=lifted[..., None])
     return out
 
 

@@ -39,3 +39,15 @@ def test_normalise_benchmark_renders_the_held_out_renderer_and_refuses_unknown_l
     assert lf.views.shape[:2] == (9, 9) and lf.metadata["renderer_variant"] == "heldout"
     with pytest.raises(ValueError, match="light"):
         render_scene("cases-tuned", 24, 1, "directional")
+
+
+def test_normalise_timing_writes_its_report_and_the_chain_runs_the_generator_once(tmp_path):
+    from depth.bench.normalise_timing import main
+
+    out = tmp_path / "timing.md"
+    assert main(["--size", "40", "--views", "3", "--variants", "matching", "guide-cgan", "chain-shared",
+                 "--report", str(out)]) == 0
+    runs = json.loads(out.with_suffix(".json").read_text())["runs"]
+    assert runs["matching alone"]["generator_views"] == 0 and runs["guide=cgan"]["generator_views"] == 1
+    assert runs["chain (normalise=cgan_shared, guide=cgan)"]["generator_views"] == 1  # normalise and guide share it
+    assert "| chain (normalise=cgan_shared, guide=cgan) |" in out.read_text()

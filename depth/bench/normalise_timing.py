@@ -52,8 +52,8 @@ def run_timing(size: int = 380, views: int = 9, seed: int = 11,
             start, cpu = time.perf_counter(), time.process_time()
             disparity, _, diag = estimate(lf, DepthConfig(**overrides), track_memory=False)
             runs[name] = {"wall_s": time.perf_counter() - start, "cpu_s": time.process_time() - cpu,
-                          "normalise_s": diag["stages"].get("normalise", {}).get("time_s", 0.0),
-                          "guide_s": diag["stages"].get("guide", {}).get("time_s", 0.0),
+                          **{f"{stage}_{kind}": diag["stages"].get(stage, {}).get(f"time_{kind}" if kind == "s" else kind, 0.0)
+                             for stage in ("normalise", "guide") for kind in ("s", "cpu_s")},
                           "generator_views": passes["n"], **disparity_metrics(disparity, lf.ground_truth)}
     finally:
         cgan.UNetGenerator._features = features
@@ -68,11 +68,12 @@ def to_markdown(result: dict[str, Any]) -> str:
     text = (f"Generated skin light field (depth.synthetic.lightfield): {result['n_views']}x{result['n_views']} views "
             f"of {result['size_px']}² px, seed {result['seed']}, diffuse light; one run per variant, one process; "
             "generator views: how many views the CGAN generator processed in the run. x first: wall time over the "
-            "first row's.\n\n")
-    text += markdown_table(["variant", "wall (s)", "CPU (s)", "x first", "normalise (s)", "guide (s)",
-                            "generator views", "MSE×100", "BadPix(0.07)"],
-                           [[name, r["wall_s"], r["cpu_s"], r["wall_s"] / ref, r["normalise_s"], r["guide_s"],
-                             r["generator_views"], r["mse_x100"], r["badpix_007"]]
+            "first row's. CPU: process CPU time of all threads, which a crowded machine changes less than the "
+            "wall time.\n\n")
+    text += markdown_table(["variant", "wall (s)", "CPU (s)", "x first", "normalise (s)", "normalise CPU (s)",
+                            "guide (s)", "guide CPU (s)", "generator views", "MSE×100", "BadPix(0.07)"],
+                           [[name, r["wall_s"], r["cpu_s"], r["wall_s"] / ref, r["normalise_s"], r["normalise_cpu_s"],
+                             r["guide_s"], r["guide_cpu_s"], r["generator_views"], r["mse_x100"], r["badpix_007"]]
                             for name, r in result["runs"].items()], digits=3)
     return text
 

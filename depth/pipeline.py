@@ -72,6 +72,9 @@ DEFAULT_N_LABELS = 25
 #: (``spacing / tan(1.4°)`` between neighbouring views, about 1.23 mm).
 DEFAULT_DEPTH_PER_DISPARITY_M = lytro_depth_per_disparity_m()
 
+#: Volumes the sub-label refinement can use (``DepthConfig.subpixel_cost``).
+SUBPIXEL_COSTS = ("c_mu", "matched")
+
 STAGES = ("normalise", "guide", "coarse", "photometric", "value", "cost", "zncc", "filter", "confidence", "graph_cut",
           "wmf", "subpixel", "hole_fill", "curvature", "uncertainty", "heightfield")
 
@@ -163,6 +166,11 @@ class DepthConfig:
     wmf_eps: float = 1e-3
     # sub-label refinement
     subpixel: bool = True
+    # ours, measured (assets/docs/depth.md, "Detail"): the cut's labels are refined on C_μ without the
+    # ZNCC term ("c_mu", filtered like the blend), whose 5x5 windows flatten the relief; "matched":
+    # on the volume the cut saw; each label first moves to that volume's lowest cost within ±this many labels
+    subpixel_cost: str = "c_mu"
+    subpixel_search_labels: int = 1
     # Sec. 3.4.2
     hole_filling: bool = True
     enhance_radius: int = 4
@@ -236,6 +244,10 @@ class DepthConfig:
             raise DepthError(f"DepthConfig.smooth_truncation must be > 0 or None, got {self.smooth_truncation!r}")
         if self.photometric not in FLAT_FIELD_MODES:
             raise DepthError(f"DepthConfig.photometric must be one of {FLAT_FIELD_MODES}, got {self.photometric!r}")
+        if self.subpixel_cost not in SUBPIXEL_COSTS:
+            raise DepthError(f"DepthConfig.subpixel_cost must be one of {SUBPIXEL_COSTS}, got {self.subpixel_cost!r}")
+        if int(self.subpixel_search_labels) < 0:
+            raise DepthError(f"DepthConfig.subpixel_search_labels must be >= 0, got {self.subpixel_search_labels!r}")
         if self.hole_fill_mode not in HOLE_FILL_MODES:
             raise DepthError(f"DepthConfig.hole_fill_mode must be one of {HOLE_FILL_MODES}, got {self.hole_fill_mode!r}")
         if not self.sweep_max > self.sweep_min:
@@ -472,11 +484,16 @@ def _apply_curvature(disparity: np.ndarray, path: str) -> np.ndarray:
 
 def estimate(lightfield: LightField, config: DepthConfig | None = None,
              progress: Callable[[str, float], None] | None = None,
-             track_memory: bool = True, keep_evidence: bool = False) -> tuple[np.ndarray, Heightfield, dict[str, Any]]:
+             track_memory: bool = True, keep_evidence: bool = False,
+             keep_stages: bool = False) -> tuple[np.ndarray, Heightfield, dict[str, Any]]:
     """Disparity (H, W) float32 px of the centre view, its :class:`Heightfield`, and diagnostics.
 
     ``keep_evidence`` adds the uncertainty evidence maps (``diagnostics["evidence"]``, arrays) for
-    the calibration in ``depth.bench.uncertainty``.
+    the calibration in ``depth.bench.uncertainty``.  ``keep_stages`` adds the disparity (px, (H, W)
+    float32) after each stage of the optimisation (``diagnostics["stage_disparity"]``: WTA and
+    parabola on C_μ before the ZNCC term, on the matched volume before and after the cost-slice
+    filter, the graph cut's whole labels, the sub-label refinement, the hole filling), to see
+    which stage loses the relief (``palpation.bench_detail``).
     ``progress(stage, fraction)`` is called as stages start (0.0), advance and end (1.0).
     ``diagnostics`` holds per-stage ``time_s``, ``cpu_s`` and ``peak_mib`` (tracemalloc: the
     NumPy / OpenCV / scipy.fft arrays a stage allocates beyond what it started with; PyMaxflow's
@@ -494,7 +511,7 @@ def estimate(lightfield: LightField, config: DepthConfig | None = None,
     diagnostics: dict[str, Any] = {"config": asdict(config)}
     timer = _StageTimer(diagnostics, progress, track_memory)
     try:
-        return _run(lf, config, timer, diagnostics, progress, keep_evidence)
+        return _run(lf, config, timer, diagnostics, progress, keep_evidence, keep_stages)
     finally:
         timer.close()
 
@@ -528,7 +545,7 @@ def _coarse(lf_n: LightField, config: DepthConfig, offsets: list[tuple[int, int]
     return base_w, coarse, given
 
 
-def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
+def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_stages=False):
     def normalise():
         out = normalise_lightfield(lf, config.normalise, **config.normalise_options)
         return _auto_exposure(out, diagnostics) if config.auto_exposure else out
@@ -553,6 +570,16 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
     disparities, kappa = label_disparities(disp_lo, disp_hi, n_labels)
     diagnostics.update(disp_min=disp_lo, disp_max=disp_hi, n_labels=n_labels, label_step_px=kappa)
     coarse_map = coarse.disparity if coarse is not None else None
+    stage_maps: dict[str, np.ndarray] = {}
+    if keep_stages:
+        diagnostics["stage_disparity"] = stage_maps
+
+    def keep(name: str, volume_or_labels: np.ndarray) -> None:
+        """The disparity after a stage: WTA and parabola on a volume (L, H, W), or labels (H, W) as they are."""
+        if keep_stages:
+            frac = (subpixel_refine(volume_or_labels, np.argmin(volume_or_labels, axis=0))
+                    if volume_or_labels.ndim == 3 else volume_or_labels.astype(np.float64))
+            stage_maps[name] = (disp_lo + frac * kappa).astype(np.float32)
 
     def photometric():
         sigma = max(noise_sigma(views), 1.0 / (255.0 * math.sqrt(12.0)))
@@ -664,6 +691,7 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
         if len(zncc_views) < config.zncc_min_views:  # a 5x5 light field, the `fast` preset: all views
             zncc_views = offsets
         diagnostics["n_views_zncc"] = len(zncc_views)
+        keep("c_mu", volume)
         zncc_weights = None
         if validity is not None:  # a view's mean validity (a lenslet camera's corner views: a few %)
             uc_n, vc_n = lf_n.centre_index
@@ -677,10 +705,13 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
                                       _threads(config))
             return blend_zncc(volume, c_zncc, config.zncc_weight)
 
-        evidence_volume = volume if config.uncertainty else None  # z_std_m's evidence: the paper's C_μ
+        # the paper's C_μ, kept for z_std_m's evidence and the detail-keeping sub-label refinement
+        keep_c_mu = config.uncertainty or (config.subpixel and config.subpixel_cost == "c_mu")
+        evidence_volume = volume if keep_c_mu else None
         volume = timer.run("zncc", zncc)
     else:
         evidence_volume = None
+    keep("matched", volume)
     if config.cost_filter:
         def filtered():
             out = filter_cost_volume(volume, ref, config.filter_radius, config.filter_eps)
@@ -689,6 +720,7 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
             return out, ev
 
         volume, evidence_volume = timer.run("filter", filtered)
+    keep("filter", volume)
     anchor, inliers, confidence = timer.run("confidence",
                                             lambda: confident_labels(volume, config.confidence_quantile))
     diagnostics["inlier_share"] = float(inliers.mean())
@@ -702,15 +734,21 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
         energy = {k: eq12_energy(lab, volume, anchor, inliers, config.lambda1, config.lambda2,
                                  config.smooth_truncation) for k, lab in (("wta", anchor), ("graph_cut", labels))}
         diagnostics["eq12_energy"] = energy
+    keep("graph_cut", labels)
     if config.weighted_median:
         labels = timer.run("wmf", lambda: weighted_median_filter(labels, n_labels, ref,
                                                                  config.wmf_radius, config.wmf_eps))
     if config.subpixel:
-        fractional = timer.run("subpixel", lambda: subpixel_refine(volume, labels))
+        detail = evidence_volume if config.subpixel_cost == "c_mu" and evidence_volume is not None else volume
+        diagnostics["subpixel_volume"] = "c_mu" if detail is not volume else "matched"
+        fractional = timer.run("subpixel", lambda: subpixel_refine(detail, labels, config.subpixel_search_labels))
     else:
         fractional = labels.astype(np.float32)
     disparity = (disp_lo + fractional * kappa).astype(np.float32)
+    keep("subpixel", fractional)
     evidence = None
+    if not config.uncertainty:
+        evidence_volume = None
     if config.uncertainty:
         from depth.estimation.uncertainty import cost_evidence
 
@@ -728,6 +766,8 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
             return hole_fill(disparity, mask, config.hole_window, config.hole_fill_mode, confidence)
 
         disparity = timer.run("hole_fill", refine)
+        if keep_stages:
+            stage_maps["hole_fill"] = disparity.copy()
     if config.curvature_calibration:
         disparity = timer.run("curvature", lambda: _apply_curvature(disparity, config.curvature_calibration))
     dpd = config.depth_per_disparity_m or float(lf.metadata.get("depth_per_disparity_m",

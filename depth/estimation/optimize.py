@@ -17,7 +17,9 @@ Stages (Sec. 3.4.1 of Ko et al. 2018, after Jeon et al. 2015):
    L1 distances are metrics, so expansion moves are valid).  :func:`eq12_energy` evaluates E
    so that tests can check that the cut lowers it.
 4. :func:`subpixel_refine` - a parabola through the costs at ``d-1, d, d+1`` moves each label by
-   ``(c₋ - c₊) / (2 (c₋ - 2c₀ + c₊))`` (clipped to ±0.5 label).
+   ``(c₋ - c₊) / (2 (c₋ - 2c₀ + c₊))`` (clipped to ±0.5 label); optionally on another volume than
+   the cut's, after moving each label to that volume's lowest cost within a few labels
+   (:func:`local_minimum_labels`; the pipeline's detail refinement, ``assets/docs/depth.md``).
 5. :func:`weighted_median_filter` - the Jeon et al. baseline's post-filter: a joint weighted
    median whose weights are guided-filter weights of the reference view (the histogram form of
    Ma et al. 2013: the guided-filtered cumulative label indicators cross one half at the median).
@@ -30,7 +32,7 @@ import numpy as np
 from depth.estimation.guided import GuidedFilter
 
 __all__ = ["filter_cost_volume", "winner_takes_all", "confident_labels", "eq12_energy",
-           "graph_cut", "subpixel_refine", "weighted_median_filter"]
+           "graph_cut", "local_minimum_labels", "subpixel_refine", "weighted_median_filter"]
 
 
 def filter_cost_volume(volume: np.ndarray, guide: np.ndarray, radius: int = 5,
@@ -122,10 +124,40 @@ def graph_cut(volume: np.ndarray, anchor: np.ndarray, mask: np.ndarray, lambda1:
     return labels.astype(np.int32)
 
 
-def subpixel_refine(volume: np.ndarray, labels: np.ndarray) -> np.ndarray:
-    """Fractional labels (H, W) float32: parabola fit on the costs around each label."""
+def local_minimum_labels(volume: np.ndarray, labels: np.ndarray, search_labels: int) -> np.ndarray:
+    """The label of lowest cost within ``labels ± search_labels`` (H, W) int64, per pixel.
+
+    ``volume`` (L, H, W) costs; ``labels`` (H, W) int the labels to start from (e.g. the graph
+    cut's); ``search_labels`` >= 0 (0: ``labels`` as they are).  Ties keep the nearer label.
+    """
+    if int(search_labels) < 0:
+        raise ValueError(f"search_labels must be >= 0, got {search_labels!r}")
     n = volume.shape[0]
     labels = np.asarray(labels, dtype=np.int64)
+    best = labels.copy()
+    best_cost = np.take_along_axis(volume, labels[None], 0)[0]
+    for step in range(1, int(search_labels) + 1):
+        for offset in (-step, step):
+            candidate = np.clip(labels + offset, 0, n - 1)
+            cost = np.take_along_axis(volume, candidate[None], 0)[0]
+            better = cost < best_cost
+            best[better] = candidate[better]
+            best_cost = np.where(better, cost, best_cost)
+    return best
+
+
+def subpixel_refine(volume: np.ndarray, labels: np.ndarray, search_labels: int = 0) -> np.ndarray:
+    """Fractional labels (H, W) float32: parabola fit on the costs around each label.
+
+    ``search_labels`` > 0 first moves each label to the lowest cost of ``volume`` within
+    ``± search_labels`` of it (:func:`local_minimum_labels`), so that a volume other than the
+    one the labels were chosen on (the pipeline's detail volume, ``DepthConfig.subpixel_cost``)
+    refines them; the move is bounded, so the labels' robustness is kept.
+    """
+    n = volume.shape[0]
+    labels = np.asarray(labels, dtype=np.int64)
+    if search_labels:
+        labels = local_minimum_labels(volume, labels, search_labels)
     lo = np.clip(labels - 1, 0, n - 1)
     hi = np.clip(labels + 1, 0, n - 1)
     c0 = np.take_along_axis(volume, labels[None], 0)[0].astype(np.float64)

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from depth.estimation.optimize import (confident_labels, eq12_energy, filter_cost_volume, graph_cut, subpixel_refine,
-                            weighted_median_filter, winner_takes_all)
+from depth.estimation.optimize import (confident_labels, eq12_energy, filter_cost_volume, graph_cut,
+                                      local_minimum_labels, subpixel_refine, weighted_median_filter, winner_takes_all)
 
 
 def _noisy_volume(rng, shape=(24, 24), n=12):
@@ -93,3 +93,18 @@ def test_one_expansion_cycle_is_within_a_stated_bound_of_convergence(lam, energy
     assert e_full <= e_one <= e_full * (1 + energy_bound)
     assert e_one < eq12_energy(anchor, volume, anchor, mask, lam, lam)
     assert np.mean(one != full) <= label_bound
+
+
+def test_local_search_moves_labels_to_the_nearby_minimum_only():
+    # one pixel per column: true minima at labels 2, 5 and 9; all start at label 4
+    n = 12
+    minima = np.array([2, 5, 9])
+    volume = ((np.arange(n)[:, None, None] - minima[None, None, :]) ** 2).astype(np.float32) + 0.1
+    start = np.full((1, 3), 4)
+    assert local_minimum_labels(volume, start, 0).tolist() == [[4, 4, 4]]
+    assert local_minimum_labels(volume, start, 1).tolist() == [[3, 5, 5]]  # bounded: never further than 1
+    assert local_minimum_labels(volume, start, 2).tolist() == [[2, 5, 6]]
+    refined = subpixel_refine(volume, start, search_labels=2)
+    assert np.allclose(refined, [[2, 5, 6.5]])  # the parabola after the move (clipped to half a label short of 9)
+    with pytest.raises(ValueError, match="search_labels"):
+        local_minimum_labels(volume, start, -1)

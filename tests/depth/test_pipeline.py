@@ -8,6 +8,7 @@ from depth.estimation.heightfield import Heightfield
 from depth.lightfield.model import LightField, LightFieldError
 from depth.pipeline import (DEFAULT_DISPARITY_RANGE, DEFAULT_N_LABELS, DepthConfig, DepthError, disparity_range,
                             disparity_to_height, estimate, label_count, preset)
+from depth.estimation.metrics import wrinkle_depth_recovery
 from depth.synthetic.lightfield import SynthConfig, synthesize_lightfield, warp_view
 
 
@@ -167,7 +168,8 @@ def test_estimate_is_deterministic_and_reports_progress(rng):
 
 @pytest.mark.parametrize("field, value", [("lambda1", -1.0), ("lambda2", float("nan")),
                                           ("confidence_quantile", 1.5), ("bradley_t", -0.1),
-                                          ("smooth_truncation", -2.0)])
+                                          ("smooth_truncation", -2.0), ("subpixel_cost", "zncc"),
+                                          ("subpixel_search_labels", -1)])
 def test_optimiser_and_refinement_settings_are_checked_up_front(field, value):
     with pytest.raises(DepthError, match=f"DepthConfig.{field}"):
         DepthConfig(**{field: value})
@@ -187,3 +189,18 @@ def test_guide_image_is_a_separate_option_from_the_matched_views(rng):
         DepthConfig(guide="magic")
     with pytest.raises(DepthError, match="normalise"):
         DepthConfig(normalise="magic")
+
+
+def test_sub_label_refinement_on_c_mu_keeps_the_wrinkles_depth():
+    """The ZNCC term's 5x5 windows flatten the relief; refining the cut's labels on C_μ keeps it
+    (assets/docs/depth.md, "Detail").  A small realistic-parallax skin light field with the ZNCC
+    term on (``zncc_min_size_px=0``): the wrinkle depth (4 px high-pass gain onto the truth's)
+    that the refinement on the matched volume loses must come back."""
+    lf = synthesize_lightfield(SynthConfig(shape=(64, 64), n_views=5, seed=5))
+    old, _, _ = estimate(lf, DepthConfig(zncc_min_size_px=0, subpixel_cost="matched", subpixel_search_labels=0))
+    new, _, diag = estimate(lf, DepthConfig(zncc_min_size_px=0))
+    assert diag["subpixel_volume"] == "c_mu"
+    depth_old = wrinkle_depth_recovery(old, lf.ground_truth, border=8)
+    depth_new = wrinkle_depth_recovery(new, lf.ground_truth, border=8)
+    assert depth_old < 0.42 < 0.48 < depth_new
+    assert _metrics(new, lf.ground_truth, 8)[0] <= 1.1 * _metrics(old, lf.ground_truth, 8)[0]

@@ -72,9 +72,6 @@ DEFAULT_N_LABELS = 25
 #: (``spacing / tan(1.4°)`` between neighbouring views, about 1.23 mm).
 DEFAULT_DEPTH_PER_DISPARITY_M = lytro_depth_per_disparity_m()
 
-#: Volumes the sub-label refinement can use (``DepthConfig.subpixel_cost``).
-SUBPIXEL_COSTS = ("c_mu", "matched")
-
 STAGES = ("normalise", "guide", "coarse", "photometric", "value", "cost", "zncc", "filter", "confidence", "graph_cut",
           "wmf", "subpixel", "hole_fill", "curvature", "uncertainty", "heightfield")
 
@@ -166,11 +163,14 @@ class DepthConfig:
     wmf_eps: float = 1e-3
     # sub-label refinement
     subpixel: bool = True
-    # ours, measured (assets/docs/depth.md, "Detail"): the cut's labels are refined on C_μ without the
-    # ZNCC term ("c_mu", filtered like the blend), whose 5x5 windows flatten the relief; "matched":
-    # on the volume the cut saw; each label first moves to that volume's lowest cost within ±this many labels
-    subpixel_cost: str = "c_mu"
+    # ours, measured (assets/docs/depth.md, "Detail"): the cut's labels are refined on C_μ with a smaller
+    # share of the ZNCC term than the cut saw (its 5x5 windows flatten the relief): this share (0: C_μ
+    # alone; None: the matched volume, zncc_weight), each label first moved to that volume's lowest cost
+    # within ±subpixel_search_labels labels; only where at most subpixel_max_saturated_share of the samples
+    # clip (a flash's sheen, grazing highlights: there C_μ without the ZNCC term is misled, the matched volume)
+    subpixel_zncc_weight: float | None = 0.3
     subpixel_search_labels: int = 1
+    subpixel_max_saturated_share: float = 0.001
     # Sec. 3.4.2
     hole_filling: bool = True
     enhance_radius: int = 4
@@ -237,15 +237,16 @@ class DepthConfig:
         for name in ("lambda1", "lambda2"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise DepthError(f"DepthConfig.{name} must be a finite number >= 0, got {getattr(self, name)!r}")
-        for name in ("confidence_quantile", "bradley_t", "auto_cubic_saturated_share"):
+        for name in ("confidence_quantile", "bradley_t", "auto_cubic_saturated_share", "subpixel_max_saturated_share"):
             if not 0.0 <= getattr(self, name) < 1.0:
                 raise DepthError(f"DepthConfig.{name} must lie in [0, 1), got {getattr(self, name)!r}")
         if self.smooth_truncation is not None and not self.smooth_truncation > 0:
             raise DepthError(f"DepthConfig.smooth_truncation must be > 0 or None, got {self.smooth_truncation!r}")
         if self.photometric not in FLAT_FIELD_MODES:
             raise DepthError(f"DepthConfig.photometric must be one of {FLAT_FIELD_MODES}, got {self.photometric!r}")
-        if self.subpixel_cost not in SUBPIXEL_COSTS:
-            raise DepthError(f"DepthConfig.subpixel_cost must be one of {SUBPIXEL_COSTS}, got {self.subpixel_cost!r}")
+        if self.subpixel_zncc_weight is not None and not 0.0 <= self.subpixel_zncc_weight <= 1.0:
+            raise DepthError(f"DepthConfig.subpixel_zncc_weight must lie in [0, 1] or be None, "
+                             f"got {self.subpixel_zncc_weight!r}")
         if int(self.subpixel_search_labels) < 0:
             raise DepthError(f"DepthConfig.subpixel_search_labels must be >= 0, got {self.subpixel_search_labels!r}")
         if self.hole_fill_mode not in HOLE_FILL_MODES:
@@ -457,6 +458,28 @@ def estimated_peak_bytes(lf: LightField, config: DepthConfig | None = None) -> i
     return _cost_stage_bytes(lf, config, n_labels, device) + 2 * lf.views.nbytes
 
 
+def _detail_share(config: DepthConfig, saturated_share: float) -> float | None:
+    """The ZNCC share of the sub-label refinement's volume; None where it is the matched volume
+    (``subpixel_zncc_weight`` None or the cut's own share, no ZNCC term, or clipped views)."""
+    share = config.subpixel_zncc_weight
+    if (share is None or config.zncc_weight <= 0 or math.isclose(share, config.zncc_weight)
+            or saturated_share > config.subpixel_max_saturated_share):
+        return None
+    return float(share)
+
+
+def _detail_volume(c_mu: np.ndarray, matched: np.ndarray, t: float) -> np.ndarray:
+    """``(1 - t) C_μ + t · matched`` (L, H, W) float32: both filtered alike, and the guided filter is
+    linear in its input, so this is the filtered blend with ``t`` times the matched ZNCC share
+    (``t`` = 0: C_μ itself, no copy)."""
+    if t == 0.0:
+        return c_mu
+    out = np.subtract(matched, c_mu, dtype=np.float32)
+    out *= np.float32(t)
+    out += c_mu
+    return out
+
+
 def _auto_exposure(lf: LightField, diagnostics: dict[str, Any]) -> LightField:
     """Stretch a dark light field (e.g. 12-bit data in uint16) so its 99.9th percentile is 0.9."""
     top = float(np.percentile(lf.views[lf.centre_index], 99.9))
@@ -623,11 +646,10 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
         tau1, tau2, tau_ssd = config.tau1, config.tau2, config.tau1
     diagnostics.update(tau1=tau1, tau2=tau2, tau_ssd=tau_ssd)
     shift_method = config.shift_method
+    saturated_share = float(np.mean(lf_n.views.max(axis=-1) >= SATURATION_LEVEL))
+    diagnostics["saturated_share"] = saturated_share
     if shift_method == "auto":
-        peak = lf_n.views.max(axis=-1)
-        saturated_share = float(np.mean(peak >= SATURATION_LEVEL))
         shift_method = "cubic" if saturated_share > config.auto_cubic_saturated_share else "phase"
-        diagnostics["saturated_share"] = saturated_share
     diagnostics["shift_method"] = shift_method
     ref = views[lf_n.centre_index]
     if config.guide is not None:
@@ -684,6 +706,7 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
 
     volume = timer.run("cost", cost)
     use_zncc = config.zncc_weight > 0 and min(h, w) >= config.zncc_min_size_px
+    detail_share = None
     diagnostics["zncc"] = use_zncc
     if use_zncc:
         zncc_views = [(du, dv) for du, dv in offsets if du % config.zncc_view_step == 0
@@ -706,7 +729,8 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
             return blend_zncc(volume, c_zncc, config.zncc_weight)
 
         # the paper's C_μ, kept for z_std_m's evidence and the detail-keeping sub-label refinement
-        keep_c_mu = config.uncertainty or (config.subpixel and config.subpixel_cost == "c_mu")
+        detail_share = _detail_share(config, saturated_share)
+        keep_c_mu = config.uncertainty or (config.subpixel and detail_share is not None)
         evidence_volume = volume if keep_c_mu else None
         volume = timer.run("zncc", zncc)
     else:
@@ -739,9 +763,13 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
         labels = timer.run("wmf", lambda: weighted_median_filter(labels, n_labels, ref,
                                                                  config.wmf_radius, config.wmf_eps))
     if config.subpixel:
-        detail = evidence_volume if config.subpixel_cost == "c_mu" and evidence_volume is not None else volume
-        diagnostics["subpixel_volume"] = "c_mu" if detail is not volume else "matched"
-        fractional = timer.run("subpixel", lambda: subpixel_refine(detail, labels, config.subpixel_search_labels))
+        def refine_labels():
+            share = detail_share if evidence_volume is not None else None
+            diagnostics["subpixel_zncc_weight"] = config.zncc_weight if share is None else share
+            detail = volume if share is None else _detail_volume(evidence_volume, volume, share / config.zncc_weight)
+            return subpixel_refine(detail, labels, config.subpixel_search_labels if share is not None else 0)
+
+        fractional = timer.run("subpixel", refine_labels)
     else:
         fractional = labels.astype(np.float32)
     disparity = (disp_lo + fractional * kappa).astype(np.float32)

@@ -11,7 +11,7 @@ the skin with :func:`palpation.end_to_end.slope_band_agreement` (correlation and
 gain of the x-slopes, the table ``palpation.end_to_end`` reports), beside the wrinkle depth
 (:func:`depth.estimation.metrics.wrinkle_depth_recovery`, 4 px) and MSE×100.  Two sub-label
 refinements are compared (the earlier default, a parabola on the matched volume, and the
-default, ``DepthConfig.subpixel_cost`` / ``subpixel_search_labels``), then stages are left out
+default, ``DepthConfig.subpixel_zncc_weight`` / ``subpixel_search_labels``), then stages are left out
 one at a time from the default.  This is the measurement behind ``assets/docs/depth.md``'s
 section on detail.
 """
@@ -29,8 +29,9 @@ __all__ = ["stage_agreement", "REFINEMENTS", "ABLATIONS", "main"]
 
 #: The sub-label refinements compared (label -> DepthConfig overrides).
 REFINEMENTS: dict[str, dict[str, Any]] = {
-    "parabola on the matched volume (before)": {"subpixel_cost": "matched", "subpixel_search_labels": 0},
-    "C_μ, ±1 label, parabola (default)": {},
+    "parabola on the matched volume (before)": {"subpixel_zncc_weight": None, "subpixel_search_labels": 0},
+    "C_μ + 0.3 ZNCC share, ±1 label, parabola (default)": {},
+    "C_μ alone, ±1 label, parabola": {"subpixel_zncc_weight": 0.0},
 }
 #: One stage left out (or changed) at a time, from the default.
 ABLATIONS: dict[str, dict[str, Any]] = {
@@ -43,7 +44,9 @@ ABLATIONS: dict[str, dict[str, Any]] = {
     "no graph cut": {"graph_cut": False},
     "no hole filling": {"hole_filling": False},
     "hole filling by confidence": {"hole_fill_mode": "confidence"},
-    "C_μ refinement without the ±1 search": {"subpixel_search_labels": 0},
+    "refinement without the ±1 search": {"subpixel_search_labels": 0},
+    "refinement on C_μ alone": {"subpixel_zncc_weight": 0.0},
+    "refinement with ZNCC share 0.5": {"subpixel_zncc_weight": 0.5},
 }
 
 

@@ -151,7 +151,7 @@ def subpixel_refine(volume: np.ndarray, labels: np.ndarray, search_labels: int =
 
     ``search_labels`` > 0 first moves each label to the lowest cost of ``volume`` within
     ``± search_labels`` of it (:func:`local_minimum_labels`), so that a volume other than the
-    one the labels were chosen on (the pipeline's detail volume, ``DepthConfig.subpixel_cost``)
+    one the labels were chosen on (the pipeline's detail volume, ``DepthConfig.subpixel_zncc_weight``)
     refines them; the move is bounded, so the labels' robustness is kept.
     """
     n = volume.shape[0]

@@ -168,7 +168,7 @@ def test_estimate_is_deterministic_and_reports_progress(rng):
 
 @pytest.mark.parametrize("field, value", [("lambda1", -1.0), ("lambda2", float("nan")),
                                           ("confidence_quantile", 1.5), ("bradley_t", -0.1),
-                                          ("smooth_truncation", -2.0), ("subpixel_cost", "zncc"),
+                                          ("smooth_truncation", -2.0), ("subpixel_zncc_weight", 1.5),
                                           ("subpixel_search_labels", -1)])
 def test_optimiser_and_refinement_settings_are_checked_up_front(field, value):
     with pytest.raises(DepthError, match=f"DepthConfig.{field}"):
@@ -197,9 +197,9 @@ def test_sub_label_refinement_on_c_mu_keeps_the_wrinkles_depth():
     term on (``zncc_min_size_px=0``): the wrinkle depth (4 px high-pass gain onto the truth's)
     that the refinement on the matched volume loses must come back."""
     lf = synthesize_lightfield(SynthConfig(shape=(64, 64), n_views=5, seed=5))
-    old, _, _ = estimate(lf, DepthConfig(zncc_min_size_px=0, subpixel_cost="matched", subpixel_search_labels=0))
+    old, _, _ = estimate(lf, DepthConfig(zncc_min_size_px=0, subpixel_zncc_weight=None, subpixel_search_labels=0))
     new, _, diag = estimate(lf, DepthConfig(zncc_min_size_px=0))
-    assert diag["subpixel_volume"] == "c_mu"
+    assert diag["subpixel_zncc_weight"] == DepthConfig().subpixel_zncc_weight
     depth_old = wrinkle_depth_recovery(old, lf.ground_truth, border=8)
     depth_new = wrinkle_depth_recovery(new, lf.ground_truth, border=8)
     assert depth_old < 0.42 < 0.48 < depth_new

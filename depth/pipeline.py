@@ -273,7 +273,9 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     "wta_mu1": {"cost": "mu1", "cost_filter": False, "graph_cut": False, "subpixel": False,
                 "hole_filling": False, **PUBLISHED_COSTS},
-    "fast": {"view_radius": 2},  # measured: bilinear shifts lock onto whole pixels
+    # measured: bilinear shifts lock onto whole pixels; the former sub-label refinement (on 5x5 views the detail
+    # refinement's MSE went both ways on the tuned cases, +-10 %, assets/docs/depth.md "Detail")
+    "fast": {"view_radius": 2, "subpixel_zncc_weight": None, "subpixel_search_labels": 0},
     "jeon": {"cost": "jeon", "n_labels": 100, "alpha_mu1": 0.5, "filter_radius": 5, "graph_cut": True,
              "lambda1": 1e-4, "lambda2": 1e-4,  # best of a sweep 1e-4..5e-3 for this cost
              "smooth_truncation": 4.0, "weighted_median": True, "hole_filling": False, **PUBLISHED_COSTS},

@@ -648,8 +648,10 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
         tau1, tau2, tau_ssd = config.tau1, config.tau2, config.tau1
     diagnostics.update(tau1=tau1, tau2=tau2, tau_ssd=tau_ssd)
     shift_method = config.shift_method
-    saturated_share = float(np.mean(lf_n.views.max(axis=-1) >= SATURATION_LEVEL))
-    diagnostics["saturated_share"] = saturated_share
+    saturated_share = 0.0  # measured where a rule needs it: the "auto" shift, the detail refinement
+    if shift_method == "auto" or (config.subpixel and config.subpixel_zncc_weight is not None):
+        saturated_share = float(np.mean(lf_n.views.max(axis=-1) >= SATURATION_LEVEL))
+        diagnostics["saturated_share"] = saturated_share
     if shift_method == "auto":
         shift_method = "cubic" if saturated_share > config.auto_cubic_saturated_share else "phase"
     diagnostics["shift_method"] = shift_method

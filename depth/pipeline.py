@@ -38,6 +38,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from depth.estimation.channels import channel_max
 from depth.estimation.cost import build_cost_volumes, combine_costs, cost_volume_bytes, label_disparities, value_channel
 from depth.estimation.cost_batched import (BATCHED_SHIFTS, COMPUTE_CHOICES, ComputeError, accumulator_count,
                                            build_cost_volumes_batched, plan_batches, resolve_device)
@@ -597,7 +598,7 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
     diagnostics.update(tau1=tau1, tau2=tau2, tau_ssd=tau_ssd)
     shift_method = config.shift_method
     if shift_method == "auto":
-        peak = lf_n.views.max(axis=-1)
+        peak = channel_max(lf_n.views)
         saturated_share = float(np.mean(peak >= SATURATION_LEVEL))
         shift_method = "cubic" if saturated_share > config.auto_cubic_saturated_share else "phase"
         diagnostics["saturated_share"] = saturated_share

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from depth.estimation.channels import channel_mean
 from depth.lightfield.strips import run_strips
 
 __all__ = ["CoarseSweep", "coarse_sweep", "log_grey"]
@@ -46,7 +47,7 @@ class CoarseSweep:
 def log_grey(view: np.ndarray, floor: float = 0.02) -> np.ndarray:
     """``log(grey + floor)`` of an (H, W[, 3]) view, float32 (grey = channel mean)."""
     view = np.asarray(view, np.float32)
-    grey = view.mean(axis=2) if view.ndim == 3 else view
+    grey = channel_mean(view) if view.ndim == 3 else view
     return np.log(grey + np.float32(floor))
 
 

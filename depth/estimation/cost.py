@@ -36,6 +36,7 @@ from typing import Callable, Iterable
 import cv2
 import numpy as np
 
+from depth.estimation.channels import channel_max
 from depth.estimation.shift import make_shifter
 
 __all__ = [
@@ -105,7 +106,7 @@ def value_channel(rgb: np.ndarray, diameter: int = 5, sigma_colour: float = 0.1,
     ``diameter`` (px), ``sigma_colour`` (intensity units, [0, 1] scale), ``sigma_space`` (px) are
     OpenCV ``bilateralFilter``'s; ``diameter`` 0 disables the filter.
     """
-    value = np.asarray(rgb, np.float32).max(axis=-1)
+    value = channel_max(np.asarray(rgb, np.float32))
     if diameter <= 0:
         return value
     return cv2.bilateralFilter(value, int(diameter), float(sigma_colour), float(sigma_space),

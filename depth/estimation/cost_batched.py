@@ -289,9 +289,11 @@ class _Context:
             maps.append(fixed * np.float32(vw) if vw != 1.0 else fixed)
         return self._tensor(np.stack(maps))[:, None]
 
-    def shifted(self, spectra, du, dv, labels: slice):
+    def shifted(self, spectra, du, dv, labels: slice, buf: "_PairBuffers | None" = None):
         """Shifted planes (B, Lb, C, H, W) of the block for the labels: Eq. 5 with
-        ``Δl = d (s_c - s)``, i.e. view s sampled at ``l - d (du, dv)``."""
+        ``Δl = d (s_c - s)``, i.e. view s sampled at ``l - d (du, dv)``.  A block of one pair
+        multiplies its spectrum without the block's axes (a broadcast complex product is 3x
+        slower), into ``buf.spectrum`` when given."""
         torch = self.torch
         disp = self.disparities[labels]
         dy = -disp[None, :] * du[:, None]  # (B, Lb)
@@ -299,72 +301,99 @@ class _Context:
         ey = torch.exp(self.ky * dy[..., None].to(torch.complex64))  # (B, Lb, hp)
         ex = torch.exp(self.kx * dx[..., None].to(torch.complex64))  # (B, Lb, wr)
         phase = ey[..., :, None] * ex[..., None, :]  # (B, Lb, hp, wr)
-        product = spectra[:, None] * phase[:, :, None]  # (B, Lb, C, hp, wr)
+        if phase.shape[0] * phase.shape[1] == 1:
+            product = torch.mul(spectra[0], phase[0, 0], out=None if buf is None else buf.spectrum)[None, None]
+        else:
+            product = spectra[:, None] * phase[:, :, None]  # (B, Lb, C, hp, wr)
         del phase
-        out = torch.fft.irfft2(product, s=self.padded)
+        out = torch.fft.irfft2(product, s=self.padded)  # (measured: out= is slower, it copies)
         return out[..., self.crop[0], self.crop[1]]
 
-    def _grad_terms(self, diff, lam):
+    def _grad_terms(self, diff, lam, buf: "_PairBuffers | None" = None):
         """``λ min((∂x diff)², τ) + (1-λ) min((∂y diff)², τ)`` with ``∂`` the plain central
         difference (no 1/2: the caller folds the scales into τ and the weights), edge pixels
         replicated as OpenCV's BORDER_REFLECT does for a 3-tap kernel (Eq. 8).
-        ``diff`` (..., H, W) contiguous; ``lam`` broadcasts against it."""
+        ``diff`` (..., H, W) contiguous in its last two axes; ``lam`` a float or a tensor that
+        broadcasts against it.  A float λ of 0 or 1 skips the direction it weighs by zero
+        (``lerp`` returns the other operand exactly there).  ``buf``: reused planes."""
         torch = self.torch
-        gx = torch.empty_like(diff)
-        torch.sub(diff[..., 2:], diff[..., :-2], out=gx[..., 1:-1])
-        torch.sub(diff[..., 1], diff[..., 0], out=gx[..., 0])
-        torch.sub(diff[..., -1], diff[..., -2], out=gx[..., -1])
-        gy = torch.empty_like(diff)
-        torch.sub(diff[..., 2:, :], diff[..., :-2, :], out=gy[..., 1:-1, :])
-        torch.sub(diff[..., 1, :], diff[..., 0, :], out=gy[..., 0, :])
-        torch.sub(diff[..., -1, :], diff[..., -2, :], out=gy[..., -1, :])
-        if self.squared:
-            gx.square_().clamp_(max=self.grad_clamp)
-            gy.square_().clamp_(max=self.grad_clamp)
-        else:
-            gx.abs_().clamp_(max=self.grad_clamp)
-            gy.abs_().clamp_(max=self.grad_clamp)
-        return torch.lerp(gy, gx, lam, out=gx)
+        scalar = not isinstance(lam, torch.Tensor)
+        out = None
+        if not (scalar and lam == 0.0):
+            gx = torch.empty_like(diff) if buf is None else buf.gx
+            torch.sub(diff[..., 2:], diff[..., :-2], out=gx[..., 1:-1])
+            torch.sub(diff[..., 1], diff[..., 0], out=gx[..., 0])
+            torch.sub(diff[..., -1], diff[..., -2], out=gx[..., -1])
+            (gx.square_() if self.squared else gx.abs_()).clamp_(max=self.grad_clamp)
+            out = gx
+        if not (scalar and lam == 1.0):
+            gy = torch.empty_like(diff) if buf is None else buf.gy
+            torch.sub(diff[..., 2:, :], diff[..., :-2, :], out=gy[..., 1:-1, :])
+            torch.sub(diff[..., 1, :], diff[..., 0, :], out=gy[..., 0, :])
+            torch.sub(diff[..., -1, :], diff[..., -2, :], out=gy[..., -1, :])
+            (gy.square_() if self.squared else gy.abs_()).clamp_(max=self.grad_clamp)
+            out = gy if out is None else torch.lerp(gy, out, lam, out=out)
+        return out
 
-    def pair_costs(self, planes, lam, fixed):
+    def pair_costs(self, planes, lam, fixed, buf: "_PairBuffers | None" = None):
         """C_μ1 and C_μ2 terms (Eq. 6, 9) of every pair of a block, weighted.
 
-        ``planes`` (B, Lb, C, H, W), ``lam`` (B, 1, 1, 1), ``fixed`` from :meth:`fixed_weights`.
+        ``planes`` (B, Lb, C, H, W), ``lam`` (B, 1, 1, 1) or a float (a block of one view),
+        ``fixed`` from :meth:`fixed_weights`, ``buf`` reused planes (a block of one pair).
         Returns (cost1, cost2 or None, weight or None), each (B, Lb, H, W): the costs already
         multiplied by the weight (the view's validity at ``l + Δl`` times ``fixed``), whose sum
-        over the views normalises them.  Channel 3 of the planes is 3 V (see :meth:`spectra`),
+        over the views normalises them.  Channel 3 of the planes is 3 V (see :meth:`prepare`),
         so that the grey image's differences (sums of three channels) and V's share one scale:
         central differences of ``3 × intensity`` are 6x the half-difference gradients of
         Eq. 8, hence ``τ2`` becomes ``36 τ2`` (``6 τ2`` for absolute gradients) and the weights
-        carry ``1/36`` (``1/6``)."""
+        carry ``1/36`` (``1/6``).  The differences are held as ``[R, G, B, (3 V), 3 grey]``,
+        so that the gradients of the last one or two are one operation."""
         torch = self.torch
         b, lb = planes.shape[:2]
-        diff3 = planes[:, :, :3] - self.ref[:3]  # I_s(l + Δl) - I_c(l), RGB
-        grads_in = torch.empty((2 if self.with_mu2 else 1, b, lb, self.h, self.w), dtype=self.f32,
-                               device=diff3.device)
-        # sums over the three channels as two adds (a reduction over a dim of 3 is slower)
-        torch.add(diff3[:, :, 0], diff3[:, :, 1], out=grads_in[0]).add_(diff3[:, :, 2])  # 3 x grey difference
-        if self.with_mu2:
-            torch.sub(planes[:, :, 3], self.ref[3], out=grads_in[1])  # 3 x V difference
-        diff3.abs_()  # Eq. 7 x 3 (after the grey sum: abs_ is in place)
-        cost1 = torch.add(diff3[:, :, 0], diff3[:, :, 1]).add_(diff3[:, :, 2])
-        del diff3
+        nc = self.n_colour
+        diff = (torch.empty((b, lb, nc + 1, self.h, self.w), dtype=self.f32, device=planes.device)
+                if buf is None else buf.diff)
+        torch.sub(planes[:, :, :nc], self.ref, out=diff[:, :, :nc])  # I_s(l + Δl) - I_c(l)
+        # the grey sum as two adds (a reduction over a dim of 3 is slower)
+        grey = torch.add(diff[:, :, 0], diff[:, :, 1], out=diff[:, :, nc]).add_(diff[:, :, 2])  # 3 x grey difference
+        grads = self._grad_terms(diff[:, :, 3:], lam if not isinstance(lam, torch.Tensor) else lam[..., None], buf)
+        del grey
+        sad = diff[:, :, :3].abs_()  # Eq. 7 x 3 (after the grey sum: abs_ is in place)
+        cost1 = torch.add(sad[:, :, 0], sad[:, :, 1], out=None if buf is None else buf.cost1).add_(sad[:, :, 2])
         cost1.clamp_(max=3.0 * self.tau1).mul_(self.coef["sad"])
-        grads = self._grad_terms(grads_in, lam)
-        cost1.add_(grads[0], alpha=self.coef["g1"] * self.grad_scale)
+        cost1.add_(grads[:, :, -1], alpha=self.coef["g1"] * self.grad_scale)
         cost2 = None
         if self.with_mu2:
-            cost2 = grads_in[1].square_().clamp_(max=9.0 * self.tau_ssd).mul_(self.coef["ssd"] / 9.0)  # Eq. 10
-            cost2.add_(grads[1], alpha=self.coef["g2"] * self.grad_scale)
+            cost2 = diff[:, :, 3].square_().clamp_(max=9.0 * self.tau_ssd).mul_(self.coef["ssd"] / 9.0)  # Eq. 10
+            cost2.add_(grads[:, :, 0], alpha=self.coef["g2"] * self.grad_scale)
         weight = None
         if self.weighted:
-            weight = planes[:, :, -1].clamp(0.0, 1.0).mul_(fixed) if self.has_validity else fixed.expand(b, lb, -1, -1)
+            weight = (torch.clamp(planes[:, :, -1], 0.0, 1.0, out=None if buf is None else buf.weight).mul_(fixed)
+                      if self.has_validity else fixed.expand(b, lb, -1, -1))
         if weight is not None or (not self.weighted and fixed is not None):
             factor = weight if weight is not None else fixed  # view weights of unweighted costs
             cost1.mul_(factor)
             if cost2 is not None:
                 cost2.mul_(factor)
         return cost1, cost2, weight
+
+
+class _PairBuffers:
+    """One CPU worker's scratch planes for blocks of one (view, label) pair, reused for every
+    pair: the phase-shifted spectrum, the differences ``[R, G, B, (3 V), 3 grey]`` against the
+    centre, the x and y gradient terms of ``[(3 V), 3 grey]``, C_μ1 and the weight (measured:
+    about 5 % of the stage against fresh temporaries)."""
+
+    def __init__(self, torch, ctx: "_Context") -> None:
+        h, w, f32 = ctx.h, ctx.w, torch.float32
+        hp, wp = ctx.padded
+        n_diff = ctx.n_colour + 1
+        self.spectrum = torch.empty((ctx.channels, hp, wp // 2 + 1), dtype=torch.complex64)
+        self.diff = torch.empty((1, 1, n_diff, h, w), dtype=f32)
+        self.gx = torch.empty((1, 1, n_diff - 3, h, w), dtype=f32)
+        self.gy = torch.empty((1, 1, n_diff - 3, h, w), dtype=f32)
+        self.cost1 = torch.empty((1, 1, h, w), dtype=f32)
+        self.weight = torch.empty((1, 1, h, w), dtype=f32)
 
 
 class _Accumulators:
@@ -392,19 +421,21 @@ class _Accumulators:
 
 
 def _accumulate_block(ctx: _Context, block: list[tuple[int, int]], half: int, n_labels: int,
-                      labels_per_block: int, acc: _Accumulators) -> None:
-    """Add the costs (and weights) of one block of views, all labels, to ``acc``."""
+                      labels_per_block: int, acc: _Accumulators, buffers: _PairBuffers | None = None) -> None:
+    """Add the costs (and weights) of one block of views, all labels, to ``acc`` (through
+    ``buffers``' reused planes when the block is one pair on the CPU)."""
     torch = ctx.torch
     prepared = ctx.prepare(block)
     fixed = ctx.fixed_weights(block)
     du = torch.tensor([float(a) for a, _ in block], device=ctx.device)
     dv = torch.tensor([float(b) for _, b in block], device=ctx.device)
-    lam = torch.tensor([direction_weight(a, b) for a, b in block], device=ctx.device).view(-1, 1, 1, 1)
+    lam = (direction_weight(*block[0]) if len(block) == 1  # a float: an axis view skips a gradient direction
+           else torch.tensor([direction_weight(a, b) for a, b in block], device=ctx.device).view(-1, 1, 1, 1))
     for k0 in range(0, n_labels, labels_per_block):
         labels = slice(k0, min(k0 + labels_per_block, n_labels))
         planes = (ctx.shifted_separable(prepared, block, labels) if ctx.separable
-                  else ctx.shifted(prepared, du, dv, labels))
-        cost1, cost2, weight = ctx.pair_costs(planes, lam, fixed)
+                  else ctx.shifted(prepared, du, dv, labels, buffers))
+        cost1, cost2, weight = ctx.pair_costs(planes, lam, fixed, buffers)
         del planes
         acc.add(half, labels, cost1, cost2, weight)
 
@@ -492,8 +523,9 @@ def build_cost_volumes_batched(
             def accumulate(my_blocks) -> _Accumulators:
                 with torch.inference_mode():
                     acc = _Accumulators(torch, (n_labels, h, w), device, with_mu2, ctx.weighted)
+                    buffers = _PairBuffers(torch, ctx) if device == "cpu" and vb == 1 and lb == 1 else None
                     for half, block in my_blocks:
-                        _accumulate_block(ctx, block, half, n_labels, lb, acc)
+                        _accumulate_block(ctx, block, half, n_labels, lb, acc, buffers)
                         if progress is not None:
                             with lock:
                                 done[0] += len(block)

@@ -51,6 +51,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from depth.estimation.channels import channel_max, channel_mean
+
 __all__ = ["FLAT_FIELD_MODES", "FlatField", "flat_field", "noise_sigma", "view_noise_weights", "saturation_weights",
            "sample_weights",
            "align_to_centre",
@@ -236,7 +238,7 @@ def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple
 def saturation_weights(views: np.ndarray) -> np.ndarray | None:
     """(U, V, H, W) float32: 0 where a view is saturated (dilated by 1 px) or black, else 1; None if all 1."""
     views = np.asarray(views, np.float32)
-    peak = views.max(axis=-1)
+    peak = channel_max(views)
     saturated = peak >= SATURATION_LEVEL
     weights = np.ones(peak.shape, np.float32)
     kernel = np.ones((3, 3), np.uint8)
@@ -272,9 +274,9 @@ def sample_weights(views: np.ndarray, sigma: float, coarse: np.ndarray, offsets:
         if base is not None:
             weights[uc + du, vc + dv] = align_to_centre(base[uc + du, vc + dv], coarse, du, dv, grid)
         if specular:
-            greys[(du, dv)] = align_to_centre(views[uc + du, vc + dv].mean(axis=-1), coarse, du, dv, grid)
+            greys[(du, dv)] = align_to_centre(channel_mean(views[uc + du, vc + dv]), coarse, du, dv, grid)
     if specular and greys:
-        stack = np.stack([views[uc, vc].mean(axis=-1)] + list(greys.values()))
+        stack = np.stack([channel_mean(views[uc, vc])] + list(greys.values()))
         median = np.median(stack, axis=0)
         threshold = 4.0 * sigma + specular_margin * median
         for (du, dv), grey in greys.items():
@@ -294,7 +296,7 @@ def bad_views(views: np.ndarray, weights: np.ndarray | None, flat: FlatField | N
     bad: dict[tuple[int, int], str] = {}
     for du, dv in [(0, 0)] + list(offsets):
         view = views[uc + du, vc + dv]
-        peak = view.max(axis=-1)
+        peak = channel_max(view)
         sat = float(np.mean(peak >= SATURATION_LEVEL))
         dark = float(np.mean(peak <= BLACK_LEVEL))
         if sat > max_bad_share:

@@ -24,6 +24,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
+from depth.estimation.channels import channel_mean
 from depth.estimation.shift import PhaseShifter
 from depth.lightfield.strips import run_strips
 
@@ -77,7 +78,7 @@ def _box(image: np.ndarray, radius: int) -> np.ndarray:
 
 
 def _grey(view: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(view.mean(axis=-1), dtype=np.float32)
+    return np.ascontiguousarray(channel_mean(np.asarray(view, np.float32)))
 
 
 #: Floor of a window's variance (grey levels², float32 rounding of a box filter on [0, 1] images

@@ -28,20 +28,26 @@ from __future__ import annotations
 import numpy as np
 
 from depth.estimation.guided import GuidedFilter
+from depth.lightfield.strips import run_strips
 
 __all__ = ["filter_cost_volume", "winner_takes_all", "confident_labels", "eq12_energy",
            "graph_cut", "subpixel_refine", "weighted_median_filter"]
 
 
 def filter_cost_volume(volume: np.ndarray, guide: np.ndarray, radius: int = 5,
-                       eps: float = 1e-4) -> np.ndarray:
+                       eps: float = 1e-4, threads: int | None = None) -> np.ndarray:
     """Guided-filter every slice of ``volume`` (L, H, W) with ``guide`` (H, W[, 3]); in place.
 
-    Returns the same array (float32).  ``radius`` in pixels, ``eps`` in squared guide units.
+    Returns the same array (float32).  ``radius`` in pixels, ``eps`` in squared guide units;
+    ``threads``: slices filtered on that many threads (default all cores; OpenCV and NumPy
+    release the GIL, the slices are independent, so the result does not depend on it).
     """
     gf = GuidedFilter(guide, radius, eps)
-    for k in range(volume.shape[0]):
+
+    def one(k: int) -> None:
         volume[k] = gf(volume[k])
+
+    run_strips(one, range(volume.shape[0]), threads)
     return volume
 
 

@@ -52,6 +52,7 @@ import cv2
 import numpy as np
 
 from depth.estimation.channels import channel_max, channel_mean
+from depth.lightfield.strips import run_strips
 
 __all__ = ["FLAT_FIELD_MODES", "FlatField", "flat_field", "noise_sigma", "view_noise_weights", "saturation_weights",
            "sample_weights",
@@ -157,14 +158,15 @@ def _robust_fit(basis: np.ndarray, target: np.ndarray, weight: np.ndarray, itera
 
 
 def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple[int, int]], mode: str = "poly",
-               sigma_px: float = 8.0, weights: np.ndarray | None = None) -> FlatField:
+               sigma_px: float = 8.0, weights: np.ndarray | None = None, threads: int | None = None) -> FlatField:
     """Divide each view in ``offsets`` by its gain field relative to the centre (module docstring).
 
     ``views`` (U, V, H, W, 3) float32 (not modified); ``coarse`` the coarse sweep's smooth
     disparity (H, W) px (None: no alignment); ``weights`` (U, V, H, W) optional sample weights
     (saturated/black samples must not steer the fit).  The fields are smooth on the scale of
     ``sigma_px``, so they are estimated on views area-downsampled by ``sigma_px / 2`` and
-    interpolated back (bilinear) before the division.
+    interpolated back (bilinear) before the division.  ``threads``: views corrected on that many
+    threads (default all cores; each view on its own, so the result does not depend on it).
     """
     if mode not in FLAT_FIELD_MODES:
         raise ValueError(f"flat-field mode must be one of {FLAT_FIELD_MODES}, got {mode!r}")
@@ -190,7 +192,10 @@ def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple
     border = max(1, int(min(hs, ws) * 0.05))
     inner = np.zeros((hs, ws), np.float32)
     inner[border:-border, border:-border] = 1.0
-    for du, dv in offsets:
+    fits: list = [None] * len(offsets)
+
+    def one(i: int) -> None:  # one view (threads write disjoint views; the dicts are filled in order below)
+        du, dv = offsets[i]
         view = out.views[uc + du, vc + dv]
         view_s = small(view)
         use_align = coarse_s is not None and mode != "lowpass_naive"
@@ -201,7 +206,7 @@ def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple
             ratio = ((aligned * wgt[..., None]).sum(axis=(0, 1)) + eps) / ((ref * wgt[..., None]).sum(axis=(0, 1)) + eps)
             log_field = np.broadcast_to(np.log(ratio).astype(np.float32), view_s.shape)
             log_ratio = np.log(ratio)
-            out.residual_rms[(du, dv)] = 0.0
+            residual = 0.0
         else:
             # low-pass of the weighted image over the low-pass of the weights: masked samples do not leak in
             w_low = _low_pass(wgt, sigma_s)[..., None] + eps
@@ -211,7 +216,7 @@ def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple
             if mode in ("lowpass", "lowpass_naive"):
                 log_field = log_map
                 log_ratio = log_map[border:-border, border:-border].reshape(-1, 3).mean(axis=0)
-                out.residual_rms[(du, dv)] = 0.0
+                residual = 0.0
             else:
                 fit_w = (wgt * np.minimum(w_low[..., 0] / (1 + eps), 1.0)).ravel()
                 log_field = np.empty_like(view_s)
@@ -222,7 +227,7 @@ def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple
                     log_field[..., ch] = np.tensordot(coef.astype(np.float32), full_basis, axes=1)
                     log_ratio[ch] = coef[0]
                     rms.append(resid)
-                out.residual_rms[(du, dv)] = float(np.max(rms))
+                residual = float(np.max(rms))
         log_field = np.ascontiguousarray(log_field, dtype=np.float32)
         # the field lives in the centre's frame; the view's pixel q sees it at q + d (du, dv)
         if use_align:
@@ -230,8 +235,14 @@ def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple
         gain_s = np.exp(log_field)
         gain = cv2.resize(gain_s, (w, h), interpolation=cv2.INTER_LINEAR) if factor > 1 else gain_s
         out.views[uc + du, vc + dv] = view / gain
-        out.log_gain_rms[(du, dv)] = float(np.sqrt(np.mean(log_field.astype(np.float64) ** 2)))
-        out.mean_gain[(du, dv)] = float(np.exp(np.mean(log_ratio)))
+        fits[i] = (residual, float(np.sqrt(np.mean(log_field.astype(np.float64) ** 2))),
+                   float(np.exp(np.mean(log_ratio))))
+
+    run_strips(one, range(len(offsets)), threads)
+    for (du, dv), (residual, log_gain_rms, mean_gain) in zip(offsets, fits):
+        out.residual_rms[(du, dv)] = residual
+        out.log_gain_rms[(du, dv)] = log_gain_rms
+        out.mean_gain[(du, dv)] = mean_gain
     return out
 
 

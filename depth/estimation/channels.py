@@ -2,8 +2,8 @@
 
 NumPy reduces over a short last axis (``views.max(axis=-1)`` on (..., H, W, 3) float32) one
 element at a time; the same result as two element-wise operations over the channel planes is
-5-10x faster (measured on a 9×9×380²×3 light field: 0.47 s against 0.04-0.06 s for the
-maximum).  Both functions return exactly what ``max(axis=-1)`` / ``mean(axis=-1)`` return
+faster (measured on a 9×9×380²×3 light field on the shared machine: 0.16 s against 0.55 s for
+the maximum, 0.12 s against 0.19 s for the mean).  Both functions return exactly what ``max(axis=-1)`` / ``mean(axis=-1)`` return
 (the same float32 operations in the same order: ``(c0 + c1 + c2) / 3`` is how NumPy's mean
 sums three values), bit for bit; ``tests/depth/test_channels.py`` checks it.
 """

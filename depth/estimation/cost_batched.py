@@ -289,11 +289,9 @@ class _Context:
             maps.append(fixed * np.float32(vw) if vw != 1.0 else fixed)
         return self._tensor(np.stack(maps))[:, None]
 
-    def shifted(self, spectra, du, dv, labels: slice, buf: "_PairBuffers | None" = None):
+    def shifted(self, spectra, du, dv, labels: slice):
         """Shifted planes (B, Lb, C, H, W) of the block for the labels: Eq. 5 with
-        ``Δl = d (s_c - s)``, i.e. view s sampled at ``l - d (du, dv)``.  A block of one pair
-        multiplies its spectrum without the block's axes (a broadcast complex product is 3x
-        slower), into ``buf.spectrum`` when given."""
+        ``Δl = d (s_c - s)``, i.e. view s sampled at ``l - d (du, dv)``."""
         torch = self.torch
         disp = self.disparities[labels]
         dy = -disp[None, :] * du[:, None]  # (B, Lb)
@@ -301,12 +299,9 @@ class _Context:
         ey = torch.exp(self.ky * dy[..., None].to(torch.complex64))  # (B, Lb, hp)
         ex = torch.exp(self.kx * dx[..., None].to(torch.complex64))  # (B, Lb, wr)
         phase = ey[..., :, None] * ex[..., None, :]  # (B, Lb, hp, wr)
-        if phase.shape[0] * phase.shape[1] == 1:
-            product = torch.mul(spectra[0], phase[0, 0], out=None if buf is None else buf.spectrum)[None, None]
-        else:
-            product = spectra[:, None] * phase[:, :, None]  # (B, Lb, C, hp, wr)
+        product = spectra[:, None] * phase[:, :, None]  # (B, Lb, C, hp, wr)
         del phase
-        out = torch.fft.irfft2(product, s=self.padded)  # (measured: out= is slower, it copies)
+        out = torch.fft.irfft2(product, s=self.padded)
         return out[..., self.crop[0], self.crop[1]]
 
     def _grad_terms(self, diff, lam, buf: "_PairBuffers | None" = None):
@@ -380,15 +375,12 @@ class _Context:
 
 class _PairBuffers:
     """One CPU worker's scratch planes for blocks of one (view, label) pair, reused for every
-    pair: the phase-shifted spectrum, the differences ``[R, G, B, (3 V), 3 grey]`` against the
-    centre, the x and y gradient terms of ``[(3 V), 3 grey]``, C_μ1 and the weight (measured:
-    about 5 % of the stage against fresh temporaries)."""
+    pair: the differences ``[R, G, B, (3 V), 3 grey]`` against the centre, the x and y gradient
+    terms of ``[(3 V), 3 grey]``, C_μ1 and the weight."""
 
     def __init__(self, torch, ctx: "_Context") -> None:
         h, w, f32 = ctx.h, ctx.w, torch.float32
-        hp, wp = ctx.padded
         n_diff = ctx.n_colour + 1
-        self.spectrum = torch.empty((ctx.channels, hp, wp // 2 + 1), dtype=torch.complex64)
         self.diff = torch.empty((1, 1, n_diff, h, w), dtype=f32)
         self.gx = torch.empty((1, 1, n_diff - 3, h, w), dtype=f32)
         self.gy = torch.empty((1, 1, n_diff - 3, h, w), dtype=f32)
@@ -434,7 +426,7 @@ def _accumulate_block(ctx: _Context, block: list[tuple[int, int]], half: int, n_
     for k0 in range(0, n_labels, labels_per_block):
         labels = slice(k0, min(k0 + labels_per_block, n_labels))
         planes = (ctx.shifted_separable(prepared, block, labels) if ctx.separable
-                  else ctx.shifted(prepared, du, dv, labels, buffers))
+                  else ctx.shifted(prepared, du, dv, labels))
         cost1, cost2, weight = ctx.pair_costs(planes, lam, fixed, buffers)
         del planes
         acc.add(half, labels, cost1, cost2, weight)

@@ -54,6 +54,24 @@ def test_blocks_threads_and_window_do_not_change_the_result(rng):
         np.testing.assert_allclose(a, b, rtol=2e-5, atol=1e-7)
 
 
+@pytest.mark.parametrize("mu2,gradient_norm,weighted", [(True, "squared", True), (True, "squared", False),
+                                                      (False, "absolute", False)])
+def test_one_pair_blocks_give_the_bits_of_one_view_blocks(rng, mu2, gradient_norm, weighted):
+    """The CPU's one-pair blocks (reused scratch planes, the spectrum product without broadcast
+    axes) compute what a block of all labels of a view does, bit for bit (the axis views'
+    skipped gradient direction, which both take, is checked against the OpenCV reference and
+    against blocks of several views above)."""
+    views, values, validity = _views(rng, n=3, size=24)  # 4 of the 8 views lie on an axis (λ 0 or 1)
+    disp = np.linspace(-0.8, 0.8, 7)
+    kw = dict(with_mu2=mu2, gradient_norm=gradient_norm, validity=validity if weighted else None, threads=1,
+              split_labels={})
+    pair = build_cost_volumes_batched(views, values if mu2 else None, disp, plan=BatchPlan(1, 1, (0, 0), 5, 0), **kw)
+    labels = build_cost_volumes_batched(views, values if mu2 else None, disp, plan=BatchPlan(1, 7, (0, 0), 5, 0),
+                                        **kw)
+    for a, b in zip(pair, labels):
+        assert (a is None and b is None) or np.array_equal(a, b)
+
+
 def test_same_labels_as_reference_through_the_pipeline():
     from depth.pipeline import DepthConfig, estimate
     from depth.synthetic.lightfield import SynthConfig, synthesize_lightfield

@@ -40,6 +40,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from depth.estimation.channels import channel_max
 from depth.estimation.cost import build_cost_volumes, combine_costs, cost_volume_bytes, label_disparities, value_channel
 from depth.estimation.cost_batched import (BATCHED_SHIFTS, COMPUTE_CHOICES, ComputeError, accumulator_count,
                                            build_cost_volumes_batched, plan_batches, resolve_device)
@@ -663,7 +664,7 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
     shift_method = config.shift_method
     saturated_share = 0.0  # measured where a rule needs it: the "auto" shift, the detail refinement
     if shift_method == "auto" or (config.subpixel and config.subpixel_zncc_weight is not None):
-        saturated_share = float(np.mean(lf_n.views.max(axis=-1) >= SATURATION_LEVEL))
+        saturated_share = float(np.mean(channel_max(lf_n.views) >= SATURATION_LEVEL))
         diagnostics["saturated_share"] = saturated_share
     if shift_method == "auto":
         shift_method = "cubic" if saturated_share > config.auto_cubic_saturated_share else "phase"

@@ -51,6 +51,9 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from depth.estimation.channels import channel_max, channel_mean
+from depth.lightfield.strips import run_strips
+
 __all__ = ["FLAT_FIELD_MODES", "FlatField", "flat_field", "noise_sigma", "view_noise_weights", "saturation_weights",
            "sample_weights",
            "align_to_centre",
@@ -155,14 +158,15 @@ def _robust_fit(basis: np.ndarray, target: np.ndarray, weight: np.ndarray, itera
 
 
 def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple[int, int]], mode: str = "poly",
-               sigma_px: float = 8.0, weights: np.ndarray | None = None) -> FlatField:
+               sigma_px: float = 8.0, weights: np.ndarray | None = None, threads: int | None = None) -> FlatField:
     """Divide each view in ``offsets`` by its gain field relative to the centre (module docstring).
 
     ``views`` (U, V, H, W, 3) float32 (not modified); ``coarse`` the coarse sweep's smooth
     disparity (H, W) px (None: no alignment); ``weights`` (U, V, H, W) optional sample weights
     (saturated/black samples must not steer the fit).  The fields are smooth on the scale of
     ``sigma_px``, so they are estimated on views area-downsampled by ``sigma_px / 2`` and
-    interpolated back (bilinear) before the division.
+    interpolated back (bilinear) before the division.  ``threads``: views corrected on that many
+    threads (default all cores; each view on its own, so the result does not depend on it).
     """
     if mode not in FLAT_FIELD_MODES:
         raise ValueError(f"flat-field mode must be one of {FLAT_FIELD_MODES}, got {mode!r}")
@@ -188,7 +192,10 @@ def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple
     border = max(1, int(min(hs, ws) * 0.05))
     inner = np.zeros((hs, ws), np.float32)
     inner[border:-border, border:-border] = 1.0
-    for du, dv in offsets:
+    fits: list = [None] * len(offsets)
+
+    def one(i: int) -> None:  # one view (threads write disjoint views; the dicts are filled in order below)
+        du, dv = offsets[i]
         view = out.views[uc + du, vc + dv]
         view_s = small(view)
         use_align = coarse_s is not None and mode != "lowpass_naive"
@@ -199,7 +206,7 @@ def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple
             ratio = ((aligned * wgt[..., None]).sum(axis=(0, 1)) + eps) / ((ref * wgt[..., None]).sum(axis=(0, 1)) + eps)
             log_field = np.broadcast_to(np.log(ratio).astype(np.float32), view_s.shape)
             log_ratio = np.log(ratio)
-            out.residual_rms[(du, dv)] = 0.0
+            residual = 0.0
         else:
             # low-pass of the weighted image over the low-pass of the weights: masked samples do not leak in
             w_low = _low_pass(wgt, sigma_s)[..., None] + eps
@@ -209,7 +216,7 @@ def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple
             if mode in ("lowpass", "lowpass_naive"):
                 log_field = log_map
                 log_ratio = log_map[border:-border, border:-border].reshape(-1, 3).mean(axis=0)
-                out.residual_rms[(du, dv)] = 0.0
+                residual = 0.0
             else:
                 fit_w = (wgt * np.minimum(w_low[..., 0] / (1 + eps), 1.0)).ravel()
                 log_field = np.empty_like(view_s)
@@ -220,7 +227,7 @@ def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple
                     log_field[..., ch] = np.tensordot(coef.astype(np.float32), full_basis, axes=1)
                     log_ratio[ch] = coef[0]
                     rms.append(resid)
-                out.residual_rms[(du, dv)] = float(np.max(rms))
+                residual = float(np.max(rms))
         log_field = np.ascontiguousarray(log_field, dtype=np.float32)
         # the field lives in the centre's frame; the view's pixel q sees it at q + d (du, dv)
         if use_align:
@@ -228,15 +235,21 @@ def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple
         gain_s = np.exp(log_field)
         gain = cv2.resize(gain_s, (w, h), interpolation=cv2.INTER_LINEAR) if factor > 1 else gain_s
         out.views[uc + du, vc + dv] = view / gain
-        out.log_gain_rms[(du, dv)] = float(np.sqrt(np.mean(log_field.astype(np.float64) ** 2)))
-        out.mean_gain[(du, dv)] = float(np.exp(np.mean(log_ratio)))
+        fits[i] = (residual, float(np.sqrt(np.mean(log_field.astype(np.float64) ** 2))),
+                   float(np.exp(np.mean(log_ratio))))
+
+    run_strips(one, range(len(offsets)), threads)
+    for (du, dv), (residual, log_gain_rms, mean_gain) in zip(offsets, fits):
+        out.residual_rms[(du, dv)] = residual
+        out.log_gain_rms[(du, dv)] = log_gain_rms
+        out.mean_gain[(du, dv)] = mean_gain
     return out
 
 
 def saturation_weights(views: np.ndarray) -> np.ndarray | None:
     """(U, V, H, W) float32: 0 where a view is saturated (dilated by 1 px) or black, else 1; None if all 1."""
     views = np.asarray(views, np.float32)
-    peak = views.max(axis=-1)
+    peak = channel_max(views)
     saturated = peak >= SATURATION_LEVEL
     weights = np.ones(peak.shape, np.float32)
     kernel = np.ones((3, 3), np.uint8)
@@ -272,9 +285,9 @@ def sample_weights(views: np.ndarray, sigma: float, coarse: np.ndarray, offsets:
         if base is not None:
             weights[uc + du, vc + dv] = align_to_centre(base[uc + du, vc + dv], coarse, du, dv, grid)
         if specular:
-            greys[(du, dv)] = align_to_centre(views[uc + du, vc + dv].mean(axis=-1), coarse, du, dv, grid)
+            greys[(du, dv)] = align_to_centre(channel_mean(views[uc + du, vc + dv]), coarse, du, dv, grid)
     if specular and greys:
-        stack = np.stack([views[uc, vc].mean(axis=-1)] + list(greys.values()))
+        stack = np.stack([channel_mean(views[uc, vc])] + list(greys.values()))
         median = np.median(stack, axis=0)
         threshold = 4.0 * sigma + specular_margin * median
         for (du, dv), grey in greys.items():
@@ -294,7 +307,7 @@ def bad_views(views: np.ndarray, weights: np.ndarray | None, flat: FlatField | N
     bad: dict[tuple[int, int], str] = {}
     for du, dv in [(0, 0)] + list(offsets):
         view = views[uc + du, vc + dv]
-        peak = view.max(axis=-1)
+        peak = channel_max(view)
         sat = float(np.mean(peak >= SATURATION_LEVEL))
         dark = float(np.mean(peak <= BLACK_LEVEL))
         if sat > max_bad_share:

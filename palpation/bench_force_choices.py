@@ -27,7 +27,7 @@ import numpy as np
 __all__ = ["main"]
 
 SPACINGS_UM = (30.0, 80.0, 100.0)
-PATCHES_MM = (1.0, 1.5, 2.0, 2.5)
+PATCHES_MM = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0)
 ACCELERATIONS_M_S2 = (0.25, 0.5, 1.0, 2.0, 8.0)
 TIPS_UM = (50.0, 150.0, 300.0)
 

@@ -36,7 +36,7 @@ the FFT's periodic boundary adds no edge artefacts.
 
 That global filter takes one signal spectrum for the whole map.  Given ``patch_cells``,
 :func:`denoise_wiener` and :func:`denoise_with_std` use the locally adaptive filter of
-:mod:`palpation.local_wiener` instead (the signal power estimated per patch of about 2 mm, the
+:mod:`palpation.local_wiener` instead (the signal power estimated per patch of about 3 mm, the
 same noise model); :mod:`palpation.surface` does so by default (``--denoise global`` keeps the
 global one).
 """

@@ -4,7 +4,7 @@ The global Wiener filter of :mod:`palpation.denoise` takes one signal spectrum f
 map, but skin is not stationary: a furrow crosses one part of the patch, a wrinkle another, and
 flat skin lies between.  Estimated over the whole map, the signal power is too low where the
 texture is and too high where it is not, so the texture is smoothed and the flat parts keep
-their error.  Here the signal power is estimated *per patch* (about 2 mm of skin), in the
+their error.  Here the signal power is estimated *per patch* (about 3 mm of skin), in the
 patch's 2-D DCT, in two stages (the scheme of the second step of BM3D, Dabov et al. 2007,
 without the block matching; Yu & Sapiro 2011 for sliding-window DCT denoising):
 
@@ -28,15 +28,23 @@ import numpy as np
 
 __all__ = ["denoise_local", "dct_basis", "patch_cells", "patch_stride", "coefficient_variance", "PATCH_MM", "HARD_THRESHOLD"]
 
-#: Side of a patch on the skin, mm (chosen on the tuning surface among 0.7-3.2 mm at 30, 80 and
-#: 100 µm grids: about 2 mm was best at every spacing; see ``assets/docs/force_quality.md``).
-PATCH_MM = 2.0
-#: Smallest and largest patch side, cells.
-PATCH_CELLS_RANGE = (8, 64)
+#: Side of a patch on the skin, mm.  Chosen on the tuning surfaces only (``force_choices.md``:
+#: 1-4 mm at 30, 80 and 100 µm grids, 25 µm correlated error; and white / correlated error at
+#: 10 and 25 µm): 3 mm.  The former 2 mm was clamped to 64 cells (1.9 mm) on a 30 µm grid,
+#: where the error's slope power lies at 2.5-5 cycles/mm over a regular mesh of furrows whose
+#: harmonics a longer window resolves (``force_bound.md``); at 80-100 µm 2 and 3 mm are level.
+PATCH_MM = 3.0
+#: Smallest and largest patch side, cells (128: 3.8 mm at 30 µm; the cost grows about linearly).
+PATCH_CELLS_RANGE = (8, 128)
 #: Pilot stage: coefficients below this many noise standard deviations are zeroed.
 HARD_THRESHOLD = 2.7
 #: Patch rows processed at once (bounds the memory: rows x columns x side^2 values).
 _CHUNK_ROWS = 8
+#: Largest patch side (cells) transformed by matrix products; larger ones go through pocketfft
+#: (``scipy.fft.dctn``, one thread).  Above about 64 cells OpenBLAS runs each small product
+#: multithreaded and a 100-cell patch costs 20x the CPU of pocketfft (measured on the 2-core
+#: machine; ``force_bound.md`` gives the load-time cost on the bundled sample).
+_MATMUL_MAX_CELLS = 64
 
 
 def patch_cells(spacing_m: tuple[float, float] | float) -> int:
@@ -73,6 +81,24 @@ def coefficient_variance(n: int, correlation_cells: float) -> np.ndarray:
     return np.outer(v, v)
 
 
+def _dct2(x: np.ndarray, basis: np.ndarray) -> np.ndarray:
+    """2-D orthonormal DCT-II over the last two axes of ``x`` (patches of side ``len(basis)``)."""
+    if len(basis) <= _MATMUL_MAX_CELLS:
+        return basis @ x @ basis.T
+    from scipy import fft
+
+    return fft.dctn(x, axes=(-2, -1), norm="ortho", workers=1)
+
+
+def _idct2(y: np.ndarray, basis: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`_dct2`."""
+    if len(basis) <= _MATMUL_MAX_CELLS:
+        return basis.T @ y @ basis
+    from scipy import fft
+
+    return fft.idctn(y, axes=(-2, -1), norm="ortho", workers=1)
+
+
 def _pass(padded: np.ndarray, n: int, step: int, gain_of, basis: np.ndarray) -> np.ndarray:
     """One sliding-window pass: each patch's DCT scaled by ``gain_of(coefficients, rows)``
     (returns the scaled coefficients and the weights), inverted and averaged back."""
@@ -92,8 +118,8 @@ def _pass(padded: np.ndarray, n: int, step: int, gain_of, basis: np.ndarray) -> 
     index = (a + i) * width + b + j
     for r0 in range(0, rows, _CHUNK_ROWS):
         chunk = windows[r0:r0 + _CHUNK_ROWS]
-        coeffs, w = gain_of(basis @ chunk @ basis.T, slice(r0, r0 + _CHUNK_ROWS))
-        blocks = basis.T @ coeffs @ basis
+        coeffs, w = gain_of(_dct2(chunk, basis), slice(r0, r0 + _CHUNK_ROWS))
+        blocks = _idct2(coeffs, basis)
         h = chunk.shape[0]
         at = (index[:h] + r0 * step * width).ravel()
         w4 = np.broadcast_to(w[:, :, None, None], blocks.shape)
@@ -102,10 +128,16 @@ def _pass(padded: np.ndarray, n: int, step: int, gain_of, basis: np.ndarray) -> 
     return (out / np.maximum(weight, 1e-300)).reshape(height, width)
 
 
-def denoise_local(z: np.ndarray, std_m: float, correlation_cells: float, n: int) -> np.ndarray:
+def denoise_local(z: np.ndarray, std_m: float, correlation_cells: float, n: int,
+                  pilot: np.ndarray | None = None) -> np.ndarray:
     """Two-stage sliding-window DCT Wiener filter of ``z`` (float64, unit of ``z``) for error of
     ``std_m`` rms correlated over ``correlation_cells`` (see the module docstring); ``n``: the
-    patch side, cells (reduced to the map's smaller side)."""
+    patch side, cells (reduced to the map's smaller side).
+
+    ``pilot``: a map (shape of ``z``) whose patches stand in for the first stage's estimate.
+    Given the clean surface this is the *oracle* local Wiener filter (Dabov et al. 2007's
+    "oracle" second step): an upper bound of what the filter could do with a perfect pilot,
+    for benchmarks only (``palpation.bench_force_bound``)."""
     z = np.asarray(z, dtype=np.float64)
     n = int(min(n, min(z.shape)))
     if not std_m > 0 or n < 4:
@@ -121,13 +153,18 @@ def denoise_local(z: np.ndarray, std_m: float, correlation_cells: float, n: int)
         keep[:, :, 0, 0] = True  # the patch's mean is not noise's to remove
         return coeffs * keep, 1.0 / np.maximum(keep.sum(axis=(2, 3)), 1)
 
-    pilot = _pass(padded, n, step, hard, basis)
+    if pilot is None:
+        pilot = _pass(padded, n, step, hard, basis)
+    else:
+        if np.shape(pilot) != z.shape:
+            raise ValueError(f"denoise_local: pilot has shape {np.shape(pilot)}, z has {z.shape}")
+        pilot = np.pad(np.asarray(pilot, dtype=np.float64), n, mode="reflect")
     from numpy.lib.stride_tricks import sliding_window_view
 
     pilot_windows = sliding_window_view(pilot, (n, n))[::step, ::step]
 
     def wiener(coeffs, rows):
-        b2 = (basis @ pilot_windows[rows] @ basis.T) ** 2
+        b2 = _dct2(pilot_windows[rows], basis) ** 2
         gain = b2 / (b2 + variance)
         gain[:, :, 0, 0] = 1.0
         return coeffs * gain, 1.0 / np.maximum(np.sum(gain * gain, axis=(2, 3)), 1e-12)

@@ -22,7 +22,7 @@ The surface that is touched is therefore (:func:`touchable_heights`):
    says it is clean keeps its height), otherwise by a spectral estimate of the error that
    handles correlated error, not only white -- both through the locally adaptive
    (sliding-window DCT, :mod:`palpation.local_wiener`) Wiener filter with patches of about
-   2 mm of skin; ``"spectral"`` ignores ``z_std_m``, ``"global"`` is the one-spectrum Wiener
+   3 mm of skin; ``"spectral"`` ignores ``z_std_m``, ``"global"`` is the one-spectrum Wiener
    filter of the previous version, ``"white"`` the white-noise (Immerkær) Wiener filter of
    earlier ones, ``"none"`` skips it;
 2. **touched by a spherical tip** of radius ``tip_radius_m`` (:mod:`palpation.tip`): the

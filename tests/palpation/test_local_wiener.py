@@ -27,3 +27,47 @@ def test_it_removes_correlated_noise_and_keeps_a_furrow():
     assert np.sqrt(np.mean((out - furrow) ** 2)) < 0.5 * 10e-6    # at least half the error gone
     assert out[:, 48].mean() < 0.8 * furrow[:, 48].mean()         # the furrow keeps 80 % of its depth
     assert np.array_equal(denoise_local(furrow, 0.0, 1.5, 24), furrow)   # no noise claimed: untouched
+
+
+def _furrow_and_noise(size: int = 80, seed: int = 2):
+    from scipy.ndimage import gaussian_filter
+
+    y, x = np.mgrid[0:size, 0:size]
+    furrow = -40e-6 * np.exp(-((x - size // 2) / 3.0) ** 2)
+    noise = gaussian_filter(np.random.default_rng(seed).normal(size=furrow.shape), 1.5)
+    return furrow, furrow + noise * (10e-6 / noise.std())
+
+
+def test_large_patches_take_the_fft_path_and_give_the_same_result(monkeypatch):
+    """Patches over ``_MATMUL_MAX_CELLS`` go through pocketfft (OpenBLAS multithreads those small
+    products at a 20x CPU cost); the result is the matrix products' to rounding."""
+    from palpation import local_wiener
+
+    _, noisy = _furrow_and_noise()
+    by_fft = denoise_local(noisy, 10e-6, 1.5, 72)
+    monkeypatch.setattr(local_wiener, "_MATMUL_MAX_CELLS", 128)
+    by_matmul = denoise_local(noisy, 10e-6, 1.5, 72)
+    assert np.allclose(by_fft, by_matmul, rtol=0, atol=1e-15)
+    assert not np.allclose(by_fft, noisy, atol=1e-6)  # it did filter
+
+
+def test_the_oracle_pilot_bounds_the_filter_and_is_checked():
+    """With the clean map as pilot (the oracle second stage of force_bound.md) the error is lower
+    than the filter's own; a pilot of another shape is refused with a one-line error."""
+    import pytest
+
+    clean, noisy = _furrow_and_noise()
+    own = np.sqrt(np.mean((denoise_local(noisy, 10e-6, 1.5, 24) - clean) ** 2))
+    oracle = np.sqrt(np.mean((denoise_local(noisy, 10e-6, 1.5, 24, pilot=clean) - clean) ** 2))
+    assert oracle < 0.8 * own
+    with pytest.raises(ValueError, match="pilot"):
+        denoise_local(noisy, 10e-6, 1.5, 24, pilot=clean[:-1])
+
+
+def test_the_patch_is_set_on_the_skin_not_in_cells():
+    """The patch side is PATCH_MM of skin at every grid the bench covers (30-100 µm): the former
+    64-cell clamp cut it to 1.9 mm at 30 µm."""
+    from palpation.local_wiener import PATCH_MM, patch_cells
+
+    for spacing_m in (30e-6, 40e-6, 80e-6, 100e-6):
+        assert abs(patch_cells(spacing_m) * spacing_m * 1e3 - PATCH_MM) <= 2 * spacing_m * 1e3

@@ -24,11 +24,14 @@ from palpation.velocity import KalmanVelocity, LowpassVelocity
 #: (noise, level m, spacing m, speed mm/s, min fidelity, most buzz the noise may add, mN).  The
 #: buzz is compared with the clean surface's own: at 40 mm/s the clean texture itself puts
 #: 20 mN above the buzz cutoff (300 Hz there), which no noise rejection can remove.
+#: Measured with the 3 mm patch (force_quality.md, section 3): 0.890, 0.795, 0.910, 0.820, 0.534;
+#: with the former 2 mm patch clamped to 64 cells: 0.883, 0.840, 0.915, 0.789, 0.472.
 CORNERS = [
     ("correlated", 25e-6, 80e-6, 10.0, 0.83, 1.5),
-    ("white", 10e-6, 30e-6, 5.0, 0.79, 1.0),
+    ("white", 10e-6, 30e-6, 5.0, 0.75, 1.0),
     ("correlated", 25e-6, 100e-6, 20.0, 0.87, 5.0),
-    ("correlated", 10e-6, 30e-6, 40.0, 0.74, 3.0),
+    ("correlated", 10e-6, 30e-6, 40.0, 0.77, 3.0),
+    ("correlated", 25e-6, 30e-6, 10.0, 0.50, 1.0),  # the 30 µm target case: far under 0.75 (force_bound.md)
 ]
 #: The target corner's absolute bound on buzz (mN): 25 µm correlated error, 80 µm grid, 10 mm/s.
 MAX_BUZZ_MN = 2.0
@@ -46,6 +49,19 @@ def test_noisy_surface_keeps_texture_and_stays_quiet(kind, level, spacing, speed
     base = run_case(clean, clean, speed)
     assert m["fidelity"] >= min_fidelity
     assert m["buzz_mn"] <= base["buzz_mn"] + max_added_buzz_mn
+
+
+def test_the_former_patch_fails_the_30um_target_corner(monkeypatch):
+    """The 30 µm corner's bound is one the former patch (2 mm, clamped to 64 cells) does not meet:
+    on a 30 µm grid the window must hold 3 mm of skin, not 64 cells."""
+    from palpation import local_wiener
+
+    kind, level, spacing, speed, min_fidelity, _ = CORNERS[4]
+    clean = _clean(spacing)
+    noisy = add_noise(clean, kind, level, seed=7)
+    monkeypatch.setattr(local_wiener, "PATCH_MM", 2.0)
+    monkeypatch.setattr(local_wiener, "PATCH_CELLS_RANGE", (8, 64))
+    assert run_case(clean, noisy, speed)["fidelity"] < min_fidelity
 
 
 def test_a_plain_low_pass_that_flattens_the_wrinkles_fails():

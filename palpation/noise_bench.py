@@ -128,13 +128,28 @@ def _surfaces(path: str | None, spacings_um: Sequence[float]) -> list[tuple[str,
     return out
 
 
+def _job_cases(item) -> list[dict]:
+    """The rows of one job of :func:`bench_noise`: a surface, seed, kind, level and speed (the
+    clean level gives two rows: rendered blind and saying it is clean)."""
+    (label, hf, seed, kind, level, speed), surface_params, passivity = item
+    if level > 0:
+        variants = [(kind, add_noise(hf, kind, level * 1e-6, seed))]
+    else:  # the clean surface, blind and saying it is clean (z_std_m = 0)
+        variants = [("none", hf), ("none, says clean",
+                                   Heightfield(hf.z, hf.spacing_m, hf.metadata, z_std_m=np.zeros_like(hf.z)))]
+    return [Case(label, hf.spacing_m[1] * 1e6, name, level, speed, seed,
+                 **run_case(hf, surface, speed, seed=seed, surface_params=surface_params, passivity=passivity)).__dict__
+            for name, surface in variants]
+
+
 def bench_noise(heightfield: str | None, noises: Sequence[str], levels_um: Sequence[float],
                 speeds_mm_s: Sequence[float], spacings_um: Sequence[float], profiles: Sequence[str] = (),
-                progress: bool = True, surface_params=None, passivity: bool = True) -> dict:
+                progress: bool = True, surface_params=None, passivity: bool = True, workers: int = 1) -> dict:
     """Run the grid of cases (and the profile table); returns the JSON-friendly result.
 
     ``surface_params``: the rendering settings under test (default :class:`SurfaceParams`);
-    ``passivity``: run the servo loop's passivity controller (default True)."""
+    ``passivity``: run the servo loop's passivity controller (default True); ``workers``: processes
+    that run the cases (1: in this one; every case is seeded, so the rows do not depend on it)."""
     from tqdm import tqdm
 
     surfaces = _surfaces(heightfield, spacings_um)
@@ -142,15 +157,16 @@ def bench_noise(heightfield: str | None, noises: Sequence[str], levels_um: Seque
             for seed in seeds for kind in noises for level in levels_um for speed in speeds_mm_s
             if level > 0 or kind == noises[0]]  # the clean run once, not once per kind
     cases = []
-    for label, hf, seed, kind, level, speed in tqdm(jobs, desc="bench-noise", disable=not progress):
-        if level > 0:
-            variants = [(kind, add_noise(hf, kind, level * 1e-6, seed))]
-        else:  # the clean surface, blind and saying it is clean (z_std_m = 0)
-            variants = [("none", hf), ("none, says clean",
-                                       Heightfield(hf.z, hf.spacing_m, hf.metadata, z_std_m=np.zeros_like(hf.z)))]
-        for name, surface in variants:
-            m = run_case(hf, surface, speed, seed=seed, surface_params=surface_params, passivity=passivity)
-            cases.append(Case(label, hf.spacing_m[1] * 1e6, name, level, speed, seed, **m).__dict__)
+    work = [(job, surface_params, passivity) for job in jobs]
+    if workers > 1:  # the cases are independent and seeded: the same rows in the same order
+        import multiprocessing
+
+        with multiprocessing.get_context("fork").Pool(workers) as pool:
+            for rows in tqdm(pool.imap(_job_cases, work), total=len(work), desc="bench-noise", disable=not progress):
+                cases += rows
+    else:
+        for item in tqdm(work, desc="bench-noise", disable=not progress):
+            cases += _job_cases(item)
     table = []
     hf = surfaces[0][1] if heightfield else generated_surface(PROFILE_SPACING_M)
     noisy = add_noise(hf, "correlated", 25e-6, 1)
@@ -336,6 +352,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="bench-noise-out", metavar="DIR", help="output folder (default bench-noise-out/)")
     parser.add_argument("--report-name", default="bench_noise", help="file stem of the report (default bench_noise)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--jobs", type=int, default=1, help="processes that run the cases (default 1; same results)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -362,7 +379,7 @@ def run(args: argparse.Namespace) -> int:
     params = SurfaceParams(tip_radius_m=tip_um * 1e-6, denoise=args.denoise, passband_cyc_per_mm=passband or None)
     result = bench_noise(args.heightfield, args.noise, args.levels_um, args.speeds_mm_s, args.spacings_um,
                          args.profiles, progress=not args.quiet, surface_params=params,
-                         passivity=not args.no_passivity)
+                         passivity=not args.no_passivity, workers=int(positive("--jobs", args.jobs, "processes")))
     result["surface_params"] = {**vars(params), "passivity": not args.no_passivity}
     bounds = {k: v for k, v in (("min_fidelity", args.min_fidelity), ("max_buzz_mn", args.max_buzz_mn)) if v is not None}
     bad = [c for c in result["cases"]

@@ -66,6 +66,16 @@ def test_bench_noise_exit_status_says_whether_the_bounds_held(files, tmp_path):
 def test_bench_noise_refuses_bad_levels(tmp_path, capsys):
     assert main(["bench-noise", "--levels-um", "-1", "--out", str(tmp_path)]) == 2
     assert "--levels-um" in capsys.readouterr().err
+    assert main(["bench-noise", "--jobs", "0", "--out", str(tmp_path)]) == 2
+    assert "--jobs" in capsys.readouterr().err
+
+
+def test_bench_noise_gives_the_same_rows_in_parallel(files, tmp_path):
+    common = ["bench-noise", "--heightfield", str(files / "clean.npz"), "--levels-um", "0", "20", "--quiet"]
+    for jobs in ("1", "2"):
+        assert main(common + ["--out", str(tmp_path / jobs), "--jobs", jobs]) == 0
+    one, two = (json.loads((tmp_path / j / "bench_noise.json").read_text())["cases"] for j in ("1", "2"))
+    assert one == two and len(one) == 3
 
 
 def test_sim_stylus_takes_encoder_and_latency_from_its_profile():

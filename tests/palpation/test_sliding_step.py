@@ -1,7 +1,9 @@
 """Where the largest sliding force step of bench-noise's tuning surface comes from (force_quality.md §4).
 
 On the clean 80 µm tuning surface at 10 mm/s the largest tick-to-tick step while sliding is about
-0.19 N.  It is asked for by the contact itself (the rendered force, before the safety envelope),
+0.21 N in the rendered force (0.19 N with the former 2 mm patch of the local Wiener filter, which
+smoothed more of that surface's fine relief); the safety envelope's rate limit caps what is sent at
+0.2 N per tick.  It is asked for by the contact itself (the rendered force, before the envelope),
 on a sliding (not sticking) tick, as the force's lateral component swings while the proxy crosses
 the surface's steep grid-scale relief; it does not depend on the tip below 50 µm and falls with a
 larger tip, which smooths that relief.
@@ -30,12 +32,12 @@ def test_the_largest_sliding_step_is_the_relief_crossed_not_noise_or_the_envelop
     trace, mask = _run(hf, 50e-6)
     commanded = max_force_step(trace, mask)
     rendered = max_force_step(trace, mask, column="render_force")
-    assert 0.15 < commanded < 0.2 and rendered >= 0.95 * commanded   # asked for by the contact itself
-    force = trace.vec("force", "n")
+    assert 0.15 < commanded <= 0.2 + 1e-9 and rendered >= 0.95 * commanded   # asked for by the contact itself
+    force = trace.vec("render_force", "n")
     step = np.linalg.norm(np.diff(force, axis=0), axis=1)
     k = int(np.argmax(np.where(mask[1:] & mask[:-1], step, 0.0)))
     assert trace["sticking"][k] == 0 and trace["sticking"][k + 1] == 0  # sliding, not a stick-slip release
     d = force[k + 1] - force[k]
     assert np.hypot(d[0], d[1]) > 2.0 * abs(d[2])                     # the lateral component swings
-    assert max_force_step(*_run(hf, 10e-6)) >= 0.9 * commanded          # a smaller tip changes nothing
-    assert max_force_step(*_run(hf, 200e-6)) < 0.7 * commanded          # a larger one smooths the relief
+    assert max_force_step(*_run(hf, 10e-6), column="render_force") >= 0.9 * rendered   # a smaller tip changes nothing
+    assert max_force_step(*_run(hf, 200e-6), column="render_force") < 0.7 * rendered   # a larger one smooths the relief

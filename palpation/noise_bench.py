@@ -247,32 +247,34 @@ TARGET_SPEED_MM_S = 10.0
 TARGET_LEVEL_UM = 25.0
 
 
-def target_rows(cases: list[dict]) -> list[dict]:
+def target_rows(cases: list[dict], speeds_mm_s: Sequence[float] = (TARGET_SPEED_MM_S,)) -> list[dict]:
     """Per grid spacing and noise case of the issue's targets (25 µm correlated error; a clean
-    surface that says it is clean; the clean surface rendered blind, no target), at
-    :data:`TARGET_SPEED_MM_S`: fidelity and buzz on the tuning and the held-out set (means over
-    noise seeds) and whether the target held on each."""
+    surface that says it is clean; the clean surface rendered blind, no target), at each of
+    ``speeds_mm_s`` (default :data:`TARGET_SPEED_MM_S`, where the targets are set): fidelity and
+    buzz on the tuning and the held-out set (means over noise seeds) and whether the target's
+    bounds held on each."""
     out = []
     spacings = sorted({round(c["spacing_um"], 3) for c in cases})
-    for noise, level in (("correlated", TARGET_LEVEL_UM), ("none, says clean", 0.0), ("none", 0.0)):
-        for sp in spacings:
-            row: dict = {"case": f"{noise} {level:g} µm" if level else noise, "spacing_um": sp}
-            min_fid, max_buzz = TARGETS.get(noise, (None, None))
-            row["target"] = " and ".join(t for t in (f"fidelity >= {min_fid:g}" if min_fid else "",
-                                                     f"buzz <= {max_buzz:g} mN" if max_buzz else "") if t) or "-"
-            found = False
-            for surface_set in ("tuning", "held-out"):
-                sel = [c for c in cases if c["surface"].split(" ")[0] == surface_set and round(c["spacing_um"], 3) == sp
-                       and c["noise"] == noise and c["level_um"] == level and c["speed_mm_s"] == TARGET_SPEED_MM_S]
-                fid = float(np.nanmean([c["fidelity"] for c in sel])) if sel else float("nan")
-                buzz = float(np.mean([c["buzz_mn"] for c in sel])) if sel else float("nan")
-                met = None
-                if sel and (min_fid or max_buzz):
-                    met = bool((min_fid is None or fid >= min_fid) and (max_buzz is None or buzz <= max_buzz))
-                row.update({f"{surface_set}_fidelity": fid, f"{surface_set}_buzz_mn": buzz, f"{surface_set}_met": met})
-                found = found or bool(sel)
-            if found:
-                out.append(row)
+    for noise, level, sp, speed in ((noise, level, sp, speed) for noise, level in
+                                    (("correlated", TARGET_LEVEL_UM), ("none, says clean", 0.0), ("none", 0.0))
+                                    for sp in spacings for speed in speeds_mm_s):
+        row: dict = {"case": f"{noise} {level:g} µm" if level else noise, "spacing_um": sp, "speed_mm_s": speed}
+        min_fid, max_buzz = TARGETS.get(noise, (None, None))
+        row["target"] = " and ".join(t for t in (f"fidelity >= {min_fid:g}" if min_fid else "",
+                                                 f"buzz <= {max_buzz:g} mN" if max_buzz else "") if t) or "-"
+        found = False
+        for surface_set in ("tuning", "held-out"):
+            sel = [c for c in cases if c["surface"].split(" ")[0] == surface_set and round(c["spacing_um"], 3) == sp
+                   and c["noise"] == noise and c["level_um"] == level and c["speed_mm_s"] == speed]
+            fid = float(np.nanmean([c["fidelity"] for c in sel])) if sel else float("nan")
+            buzz = float(np.mean([c["buzz_mn"] for c in sel])) if sel else float("nan")
+            met = None
+            if sel and (min_fid or max_buzz):
+                met = bool((min_fid is None or fid >= min_fid) and (max_buzz is None or buzz <= max_buzz))
+            row.update({f"{surface_set}_fidelity": fid, f"{surface_set}_buzz_mn": buzz, f"{surface_set}_met": met})
+            found = found or bool(sel)
+        if found:
+            out.append(row)
     return out
 
 
@@ -282,9 +284,10 @@ def _targets_markdown(rows: list[dict]) -> str:
     def met(v):
         return "-" if v is None else ("met" if v else "**not met**")
 
-    cols = ["case", "spacing_um", "target", "tuning fidelity", "tuning buzz_mn", "tuning", "held-out fidelity",
-            "held-out buzz_mn", "held-out"]
-    return markdown_table(cols, [[r["case"], r["spacing_um"], r["target"], r["tuning_fidelity"], r["tuning_buzz_mn"],
+    cols = ["case", "spacing_um", "speed_mm_s", "target", "tuning fidelity", "tuning buzz_mn", "tuning",
+            "held-out fidelity", "held-out buzz_mn", "held-out"]
+    return markdown_table(cols, [[r["case"], r["spacing_um"], r["speed_mm_s"], r["target"], r["tuning_fidelity"],
+                                  r["tuning_buzz_mn"],
                                   met(r["tuning_met"]), r["held-out_fidelity"], r["held-out_buzz_mn"],
                                   met(r["held-out_met"])] for r in rows])
 
@@ -305,6 +308,11 @@ def _markdown(result: dict, bounds: dict, stem: str = "bench_noise") -> str:
                  f"Rigid surface, the default sim profile, {TARGET_SPEED_MM_S:g} mm/s; means over noise seeds "
                  "(tuning: the set every default was chosen on; held-out: a skin variant and noise seeds no "
                  "parameter saw).", "", _targets_markdown(result["targets"])]
+    if result.get("targets_per_speed"):
+        body += ["### The same bounds at every speed", "",
+                 "The targets are set at 10 mm/s; here their bounds are applied to every speed benchmarked "
+                 "(at 5 mm/s the hand's tremor lies inside the texture band, at 40 mm/s the clean texture itself "
+                 "puts several mN above the buzz cutoff).", "", _targets_markdown(result["targets_per_speed"])]
     body += ["## Summary (mean over noise seeds)", "",
             "`none`: the clean surface rendered blind (spectral noise estimate); `none, says clean`: the same "
             "file with `z_std_m` = 0.", "",
@@ -386,7 +394,9 @@ def run(args: argparse.Namespace) -> int:
            if (args.min_fidelity is not None and not c["fidelity"] >= args.min_fidelity)
            or (args.max_buzz_mn is not None and not c["buzz_mn"] <= args.max_buzz_mn)]
     result.update(bounds=bounds, bounds_held=not bad, violations=len(bad),
-                  targets=target_rows(result["cases"]) if not args.heightfield else [])
+                  targets=target_rows(result["cases"]) if not args.heightfield else [],
+                  targets_per_speed=target_rows(result["cases"], sorted(set(args.speeds_mm_s)))
+                  if not args.heightfield and len(set(args.speeds_mm_s)) > 1 else [])
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     stem = args.report_name

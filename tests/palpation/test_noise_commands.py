@@ -100,9 +100,9 @@ def test_sim_stylus_takes_encoder_and_latency_from_its_profile():
 def test_target_table_says_where_the_targets_hold():
     from palpation.noise_bench import target_rows
 
-    def case(surface, noise, level, fid, buzz, seed=1):
+    def case(surface, noise, level, fid, buzz, seed=1, speed=10.0):
         return {"surface": f"{surface} 80 µm", "spacing_um": 80.0, "noise": noise, "level_um": level,
-                "speed_mm_s": 10.0, "seed": seed, "fidelity": fid, "buzz_mn": buzz}
+                "speed_mm_s": speed, "seed": seed, "fidelity": fid, "buzz_mn": buzz}
 
     cases = [case("tuning", "correlated", 25.0, 0.80, 0.9), case("held-out", "correlated", 25.0, 0.78, 1.4, 101),
              case("held-out", "correlated", 25.0, 0.70, 0.2, 102), case("tuning", "none, says clean", 0.0, 0.95, 2.0),
@@ -114,3 +114,7 @@ def test_target_table_says_where_the_targets_hold():
     assert corr["held-out_met"] is False  # mean fidelity 0.74 < 0.75
     clean = rows["none, says clean"]
     assert clean["tuning_met"] is True and clean["held-out_met"] is False  # buzz is not a target there
+    fast = case("tuning", "correlated", 25.0, 0.90, 6.0, speed=40.0)
+    assert len(target_rows(cases + [fast])) == len(rows)  # the target table is at 10 mm/s only
+    per_speed = [r for r in target_rows(cases + [fast], (10.0, 40.0)) if r["case"] == "correlated 25 µm"]
+    assert [(r["speed_mm_s"], r["tuning_met"]) for r in per_speed] == [(10.0, True), (40.0, False)]  # 6 mN buzz

@@ -163,6 +163,14 @@ class DepthConfig:
     wmf_eps: float = 1e-3
     # sub-label refinement
     subpixel: bool = True
+    # ours, measured (assets/docs/depth.md, "Detail"): the cut's labels are refined on C_μ with a smaller
+    # share of the ZNCC term than the cut saw (its 5x5 windows flatten the relief): this share (0: C_μ
+    # alone; None: the matched volume, zncc_weight), each label first moved to that volume's lowest cost
+    # within ±subpixel_search_labels labels; only where at most subpixel_max_saturated_share of the samples
+    # clip (a flash's sheen, grazing highlights: there C_μ without the ZNCC term is misled, the matched volume)
+    subpixel_zncc_weight: float | None = 0.3
+    subpixel_search_labels: int = 1
+    subpixel_max_saturated_share: float = 0.001
     # Sec. 3.4.2
     hole_filling: bool = True
     enhance_radius: int = 4
@@ -229,13 +237,18 @@ class DepthConfig:
         for name in ("lambda1", "lambda2"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise DepthError(f"DepthConfig.{name} must be a finite number >= 0, got {getattr(self, name)!r}")
-        for name in ("confidence_quantile", "bradley_t", "auto_cubic_saturated_share"):
+        for name in ("confidence_quantile", "bradley_t", "auto_cubic_saturated_share", "subpixel_max_saturated_share"):
             if not 0.0 <= getattr(self, name) < 1.0:
                 raise DepthError(f"DepthConfig.{name} must lie in [0, 1), got {getattr(self, name)!r}")
         if self.smooth_truncation is not None and not self.smooth_truncation > 0:
             raise DepthError(f"DepthConfig.smooth_truncation must be > 0 or None, got {self.smooth_truncation!r}")
         if self.photometric not in FLAT_FIELD_MODES:
             raise DepthError(f"DepthConfig.photometric must be one of {FLAT_FIELD_MODES}, got {self.photometric!r}")
+        if self.subpixel_zncc_weight is not None and not 0.0 <= self.subpixel_zncc_weight <= 1.0:
+            raise DepthError(f"DepthConfig.subpixel_zncc_weight must lie in [0, 1] or be None, "
+                             f"got {self.subpixel_zncc_weight!r}")
+        if int(self.subpixel_search_labels) < 0:
+            raise DepthError(f"DepthConfig.subpixel_search_labels must be >= 0, got {self.subpixel_search_labels!r}")
         if self.hole_fill_mode not in HOLE_FILL_MODES:
             raise DepthError(f"DepthConfig.hole_fill_mode must be one of {HOLE_FILL_MODES}, got {self.hole_fill_mode!r}")
         if not self.sweep_max > self.sweep_min:
@@ -260,7 +273,9 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     "wta_mu1": {"cost": "mu1", "cost_filter": False, "graph_cut": False, "subpixel": False,
                 "hole_filling": False, **PUBLISHED_COSTS},
-    "fast": {"view_radius": 2},  # measured: bilinear shifts lock onto whole pixels
+    # measured: bilinear shifts lock onto whole pixels; the former sub-label refinement (on 5x5 views the detail
+    # refinement's MSE went both ways on the tuned cases, +-10 %, assets/docs/depth.md "Detail")
+    "fast": {"view_radius": 2, "subpixel_zncc_weight": None, "subpixel_search_labels": 0},
     "jeon": {"cost": "jeon", "n_labels": 100, "alpha_mu1": 0.5, "filter_radius": 5, "graph_cut": True,
              "lambda1": 1e-4, "lambda2": 1e-4,  # best of a sweep 1e-4..5e-3 for this cost
              "smooth_truncation": 4.0, "weighted_median": True, "hole_filling": False, **PUBLISHED_COSTS},
@@ -445,6 +460,28 @@ def estimated_peak_bytes(lf: LightField, config: DepthConfig | None = None) -> i
     return _cost_stage_bytes(lf, config, n_labels, device) + 2 * lf.views.nbytes
 
 
+def _detail_share(config: DepthConfig, saturated_share: float) -> float | None:
+    """The ZNCC share of the sub-label refinement's volume; None where it is the matched volume
+    (``subpixel_zncc_weight`` None or the cut's own share, no ZNCC term, or clipped views)."""
+    share = config.subpixel_zncc_weight
+    if (share is None or config.zncc_weight <= 0 or math.isclose(share, config.zncc_weight)
+            or saturated_share > config.subpixel_max_saturated_share):
+        return None
+    return float(share)
+
+
+def _detail_volume(c_mu: np.ndarray, matched: np.ndarray, t: float) -> np.ndarray:
+    """``(1 - t) C_μ + t · matched`` (L, H, W) float32: both filtered alike, and the guided filter is
+    linear in its input, so this is the filtered blend with ``t`` times the matched ZNCC share
+    (``t`` = 0: C_μ itself, no copy)."""
+    if t == 0.0:
+        return c_mu
+    out = np.subtract(matched, c_mu, dtype=np.float32)
+    out *= np.float32(t)
+    out += c_mu
+    return out
+
+
 def _auto_exposure(lf: LightField, diagnostics: dict[str, Any]) -> LightField:
     """Stretch a dark light field (e.g. 12-bit data in uint16) so its 99.9th percentile is 0.9."""
     top = float(np.percentile(lf.views[lf.centre_index], 99.9))
@@ -472,11 +509,16 @@ def _apply_curvature(disparity: np.ndarray, path: str) -> np.ndarray:
 
 def estimate(lightfield: LightField, config: DepthConfig | None = None,
              progress: Callable[[str, float], None] | None = None,
-             track_memory: bool = True, keep_evidence: bool = False) -> tuple[np.ndarray, Heightfield, dict[str, Any]]:
+             track_memory: bool = True, keep_evidence: bool = False,
+             keep_stages: bool = False) -> tuple[np.ndarray, Heightfield, dict[str, Any]]:
     """Disparity (H, W) float32 px of the centre view, its :class:`Heightfield`, and diagnostics.
 
     ``keep_evidence`` adds the uncertainty evidence maps (``diagnostics["evidence"]``, arrays) for
-    the calibration in ``depth.bench.uncertainty``.
+    the calibration in ``depth.bench.uncertainty``.  ``keep_stages`` adds the disparity (px, (H, W)
+    float32) after each stage of the optimisation (``diagnostics["stage_disparity"]``: WTA and
+    parabola on C_μ before the ZNCC term, on the matched volume before and after the cost-slice
+    filter, the graph cut's whole labels, the sub-label refinement, the hole filling), to see
+    which stage loses the relief (``palpation.bench_detail``).
     ``progress(stage, fraction)`` is called as stages start (0.0), advance and end (1.0).
     ``diagnostics`` holds per-stage ``time_s``, ``cpu_s`` and ``peak_mib`` (tracemalloc: the
     NumPy / OpenCV / scipy.fft arrays a stage allocates beyond what it started with; PyMaxflow's
@@ -494,7 +536,7 @@ def estimate(lightfield: LightField, config: DepthConfig | None = None,
     diagnostics: dict[str, Any] = {"config": asdict(config)}
     timer = _StageTimer(diagnostics, progress, track_memory)
     try:
-        return _run(lf, config, timer, diagnostics, progress, keep_evidence)
+        return _run(lf, config, timer, diagnostics, progress, keep_evidence, keep_stages)
     finally:
         timer.close()
 
@@ -528,7 +570,7 @@ def _coarse(lf_n: LightField, config: DepthConfig, offsets: list[tuple[int, int]
     return base_w, coarse, given
 
 
-def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
+def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_stages=False):
     def normalise():
         out = normalise_lightfield(lf, config.normalise, **config.normalise_options)
         return _auto_exposure(out, diagnostics) if config.auto_exposure else out
@@ -553,6 +595,16 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
     disparities, kappa = label_disparities(disp_lo, disp_hi, n_labels)
     diagnostics.update(disp_min=disp_lo, disp_max=disp_hi, n_labels=n_labels, label_step_px=kappa)
     coarse_map = coarse.disparity if coarse is not None else None
+    stage_maps: dict[str, np.ndarray] = {}
+    if keep_stages:
+        diagnostics["stage_disparity"] = stage_maps
+
+    def keep(name: str, volume_or_labels: np.ndarray) -> None:
+        """The disparity after a stage: WTA and parabola on a volume (L, H, W), or labels (H, W) as they are."""
+        if keep_stages:
+            frac = (subpixel_refine(volume_or_labels, np.argmin(volume_or_labels, axis=0))
+                    if volume_or_labels.ndim == 3 else volume_or_labels.astype(np.float64))
+            stage_maps[name] = (disp_lo + frac * kappa).astype(np.float32)
 
     def photometric():
         sigma = max(noise_sigma(views), 1.0 / (255.0 * math.sqrt(12.0)))
@@ -596,11 +648,12 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
         tau1, tau2, tau_ssd = config.tau1, config.tau2, config.tau1
     diagnostics.update(tau1=tau1, tau2=tau2, tau_ssd=tau_ssd)
     shift_method = config.shift_method
-    if shift_method == "auto":
-        peak = lf_n.views.max(axis=-1)
-        saturated_share = float(np.mean(peak >= SATURATION_LEVEL))
-        shift_method = "cubic" if saturated_share > config.auto_cubic_saturated_share else "phase"
+    saturated_share = 0.0  # measured where a rule needs it: the "auto" shift, the detail refinement
+    if shift_method == "auto" or (config.subpixel and config.subpixel_zncc_weight is not None):
+        saturated_share = float(np.mean(lf_n.views.max(axis=-1) >= SATURATION_LEVEL))
         diagnostics["saturated_share"] = saturated_share
+    if shift_method == "auto":
+        shift_method = "cubic" if saturated_share > config.auto_cubic_saturated_share else "phase"
     diagnostics["shift_method"] = shift_method
     ref = views[lf_n.centre_index]
     if config.guide is not None:
@@ -657,6 +710,7 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
 
     volume = timer.run("cost", cost)
     use_zncc = config.zncc_weight > 0 and min(h, w) >= config.zncc_min_size_px
+    detail_share = None
     diagnostics["zncc"] = use_zncc
     if use_zncc:
         zncc_views = [(du, dv) for du, dv in offsets if du % config.zncc_view_step == 0
@@ -664,6 +718,7 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
         if len(zncc_views) < config.zncc_min_views:  # a 5x5 light field, the `fast` preset: all views
             zncc_views = offsets
         diagnostics["n_views_zncc"] = len(zncc_views)
+        keep("c_mu", volume)
         zncc_weights = None
         if validity is not None:  # a view's mean validity (a lenslet camera's corner views: a few %)
             uc_n, vc_n = lf_n.centre_index
@@ -677,10 +732,14 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
                                       _threads(config))
             return blend_zncc(volume, c_zncc, config.zncc_weight)
 
-        evidence_volume = volume if config.uncertainty else None  # z_std_m's evidence: the paper's C_μ
+        # the paper's C_μ, kept for z_std_m's evidence and the detail-keeping sub-label refinement
+        detail_share = _detail_share(config, saturated_share)
+        keep_c_mu = config.uncertainty or (config.subpixel and detail_share is not None)
+        evidence_volume = volume if keep_c_mu else None
         volume = timer.run("zncc", zncc)
     else:
         evidence_volume = None
+    keep("matched", volume)
     if config.cost_filter:
         def filtered():
             out = filter_cost_volume(volume, ref, config.filter_radius, config.filter_eps)
@@ -689,6 +748,7 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
             return out, ev
 
         volume, evidence_volume = timer.run("filter", filtered)
+    keep("filter", volume)
     anchor, inliers, confidence = timer.run("confidence",
                                             lambda: confident_labels(volume, config.confidence_quantile))
     diagnostics["inlier_share"] = float(inliers.mean())
@@ -702,15 +762,25 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
         energy = {k: eq12_energy(lab, volume, anchor, inliers, config.lambda1, config.lambda2,
                                  config.smooth_truncation) for k, lab in (("wta", anchor), ("graph_cut", labels))}
         diagnostics["eq12_energy"] = energy
+    keep("graph_cut", labels)
     if config.weighted_median:
         labels = timer.run("wmf", lambda: weighted_median_filter(labels, n_labels, ref,
                                                                  config.wmf_radius, config.wmf_eps))
     if config.subpixel:
-        fractional = timer.run("subpixel", lambda: subpixel_refine(volume, labels))
+        def refine_labels():
+            share = detail_share if evidence_volume is not None else None
+            diagnostics["subpixel_zncc_weight"] = config.zncc_weight if share is None else share
+            detail = volume if share is None else _detail_volume(evidence_volume, volume, share / config.zncc_weight)
+            return subpixel_refine(detail, labels, config.subpixel_search_labels if share is not None else 0)
+
+        fractional = timer.run("subpixel", refine_labels)
     else:
         fractional = labels.astype(np.float32)
     disparity = (disp_lo + fractional * kappa).astype(np.float32)
+    keep("subpixel", fractional)
     evidence = None
+    if not config.uncertainty:
+        evidence_volume = None
     if config.uncertainty:
         from depth.estimation.uncertainty import cost_evidence
 
@@ -728,6 +798,8 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False):
             return hole_fill(disparity, mask, config.hole_window, config.hole_fill_mode, confidence)
 
         disparity = timer.run("hole_fill", refine)
+        if keep_stages:
+            stage_maps["hole_fill"] = disparity.copy()
     if config.curvature_calibration:
         disparity = timer.run("curvature", lambda: _apply_curvature(disparity, config.curvature_calibration))
     dpd = config.depth_per_disparity_m or float(lf.metadata.get("depth_per_disparity_m",

@@ -80,12 +80,11 @@ def to_markdown(result: dict[str, Any]) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     from depth.bench.normalise import VARIANTS
+    from depth.bench.performance import add_lytro_scene_options
     from depth.report import add_report_option, command_line, publish_report
 
     parser = argparse.ArgumentParser(prog="python -m depth.bench.normalise_timing", description=__doc__.splitlines()[0])
-    parser.add_argument("--size", type=int, default=380, help="view side in px (380 = Lytro)")
-    parser.add_argument("--views", type=int, default=9, help="views per axis (odd)")
-    parser.add_argument("--seed", type=int, default=11, help="generator seed")
+    add_lytro_scene_options(parser)
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--variants", nargs="+", default=list(DEFAULT_VARIANTS), choices=list(VARIANTS))
     add_report_option(parser, "bench_normalise_timing.md", "--out")

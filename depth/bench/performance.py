@@ -212,13 +212,19 @@ def to_markdown(result: dict[str, Any]) -> str:
     return text
 
 
+def add_lytro_scene_options(parser: argparse.ArgumentParser) -> None:
+    """``--size`` (view side, px; 380 = Lytro), ``--views`` (per axis) and ``--seed`` of the generated
+    Lytro-sized light field that the timing benchmarks share."""
+    parser.add_argument("--size", type=int, default=380, help="view side in px (380 = Lytro)")
+    parser.add_argument("--views", type=int, default=9, help="views per axis (odd)")
+    parser.add_argument("--seed", type=int, default=11, help="generator seed")
+
+
 def main(argv: list[str] | None = None) -> int:
     from depth.report import add_report_option, command_line, publish_report
 
     parser = argparse.ArgumentParser(prog="python -m depth.bench.performance", description=__doc__.splitlines()[0])
-    parser.add_argument("--size", type=int, default=380, help="view side in px (380 = Lytro)")
-    parser.add_argument("--views", type=int, default=9, help="views per axis (odd)")
-    parser.add_argument("--seed", type=int, default=11, help="generator seed")
+    add_lytro_scene_options(parser)
     parser.add_argument("--repeat", type=int, default=1, help="runs per configuration (the best is kept)")
     parser.add_argument("--compute", nargs="+", default=["cpu", "cuda"], choices=("cpu", "cuda"),
                         help="devices of the batched cost stage (cuda skipped without a GPU)")

@@ -97,12 +97,18 @@ def shadow_confidence(view: np.ndarray, sigma: float, dark_level: float = 0.25, 
     return (1.0 - darkness * (1.0 - texture)).astype(np.float32), shadow_sigma
 
 
+#: Certainty below which a window is taken to hold no confident pixel (its plane is undefined).
+_UNDEFINED_CERTAINTY = 1e-6
+
+
 def _plane_fit(disparity: np.ndarray, weight: np.ndarray, sigma_px: float) -> tuple[np.ndarray, np.ndarray]:
     """First-order normalised convolution: the weighted LS plane's value at each pixel, and the
     window's confident weight as a share of a fully confident window (certainty).
 
     Every scale is computed on the maps area-downsampled to a 2 px scale and the results
-    interpolated back (bilinear): the plane's value is as smooth as its window.
+    interpolated back (bilinear): the plane's value is as smooth as its window.  Where the window
+    holds no confident weight at all the value is NaN (undefined, not 0), and the interpolation
+    back is normalised by the defined share, so an undefined window never leaks into its neighbours.
     """
     h, w = disparity.shape
     factor = max(1, int(sigma_px // 2))
@@ -133,10 +139,17 @@ def _plane_fit(disparity: np.ndarray, weight: np.ndarray, sigma_px: float) -> tu
     mean = t0 / np.maximum(s00, 1e-30)
     value = np.where(np.abs(det) > tiny, num / np.where(np.abs(det) > tiny, det, 1.0), mean)
     certainty = s00 / float(g.sum()) ** 2
+    defined = certainty > _UNDEFINED_CERTAINTY
+    value = np.where(defined, value, 0.0)
     if factor > 1:
+        share = cv2.resize(defined.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
         value = cv2.resize(value.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
         certainty = cv2.resize(certainty.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
-    return value.astype(np.float64), certainty
+        defined = share > 0.999
+        partly = (share > _UNDEFINED_CERTAINTY) & ~defined  # an interpolation across an undefined window's edge
+        value = np.where(partly, value / np.maximum(share, _UNDEFINED_CERTAINTY), value)
+        defined = defined | partly
+    return np.where(defined, value, np.nan).astype(np.float64), certainty
 
 
 def fill_from_confident(disparity: np.ndarray, weight: np.ndarray, min_certainty: float = 0.3,
@@ -155,10 +168,10 @@ def fill_from_confident(disparity: np.ndarray, weight: np.ndarray, min_certainty
     need = weight < 1.0
     if not need.any():
         return disparity.copy()
-    if not float(weight.max()) > 0:
-        return disparity.copy()  # nothing confident to fill from
     d64 = disparity.astype(np.float64)
     fit_weight = np.clip(2.0 * weight - 1.0, 0.0, 1.0)  # pixels below one half (out of ζ) do not steer the plane
+    if not float(fit_weight.max()) > 0:
+        return disparity.copy()  # nothing confident to fill from
     plane = d64.copy()
     todo = need.copy()
     sigma = float(first_sigma_px)
@@ -166,8 +179,8 @@ def fill_from_confident(disparity: np.ndarray, weight: np.ndarray, min_certainty
     while todo.any():
         value, certainty = _plane_fit(d64, fit_weight, sigma)
         last = sigma * 2 > limit
-        take = todo & ((certainty >= min_certainty) | last)
-        plane[take] = value[take]
+        take = todo & ((certainty >= min_certainty) | last) & np.isfinite(value)
+        plane[take] = value[take]  # no confident pixel within the widest window: the map stays as it is
         todo &= ~take
         if last:
             break

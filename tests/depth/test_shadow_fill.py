@@ -55,6 +55,21 @@ def test_the_plane_fill_continues_the_slope_into_the_shadow_and_changes_nothing_
     assert np.array_equal(filled[weight >= 1.0], estimate[weight >= 1.0])
 
 
+def test_a_shadow_wider_than_the_widest_window_keeps_the_map_instead_of_sinking_to_zero():
+    # no confident pixel within reach of the far side: the plane is undefined there, not 0
+    h = w = 380
+    d = np.tile((1.5 + 0.002 * np.arange(w, dtype=np.float32))[None, :], (h, 1))
+    weight = np.ones((h, w), np.float32)
+    weight[:, :171] = 0.0
+    out = fill_from_confident(d, weight)
+    assert np.allclose(out[:, :40], d[:, :40])  # beyond the reach: left as it was
+    assert out[:, :171].min() > 1.4  # nowhere pulled towards disparity 0 (the former fallback)
+    assert np.array_equal(out[:, 171:], d[:, 171:])  # confident pixels untouched
+    # weights all below one half steer no plane: the map comes back as it is, not halved
+    flat = np.full((8, 8), 5.0, np.float32)
+    assert np.array_equal(fill_from_confident(flat, np.full((8, 8), 0.4, np.float32)), flat)
+
+
 def test_without_shadows_nothing_changes_and_the_data_term_scales_only_where_asked():
     rng = np.random.default_rng(3)
     view = (0.5 + 0.1 * rng.standard_normal((SIZE, SIZE, 3))).astype(np.float32)

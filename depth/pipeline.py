@@ -35,7 +35,7 @@ import os
 import time
 import tracemalloc
 import warnings
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Callable
 
 import numpy as np
@@ -201,6 +201,7 @@ class DepthConfig:
     max_memory_bytes: int = 4 * 1024**3
 
     def __post_init__(self) -> None:
+        self._check_number_types()
         for name in ("normalise", "guide"):
             value = getattr(self, name)
             if value is not None and value not in NORMALISE_METHODS:
@@ -260,7 +261,7 @@ class DepthConfig:
         if self.subpixel_zncc_weight is not None and not 0.0 <= self.subpixel_zncc_weight <= 1.0:
             raise DepthError(f"DepthConfig.subpixel_zncc_weight must lie in [0, 1] or be None, "
                              f"got {self.subpixel_zncc_weight!r}")
-        if int(self.subpixel_search_labels) < 0:
+        if self.subpixel_search_labels < 0:
             raise DepthError(f"DepthConfig.subpixel_search_labels must be >= 0, got {self.subpixel_search_labels!r}")
         if self.hole_fill_mode not in HOLE_FILL_MODES:
             raise DepthError(f"DepthConfig.hole_fill_mode must be one of {HOLE_FILL_MODES}, got {self.hole_fill_mode!r}")
@@ -270,6 +271,30 @@ class DepthConfig:
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise DepthError(f"DepthConfig.{name} must be > 0, got {getattr(self, name)!r}")
 
+
+    #: Numeric fields that may also be None (their defaults are None).
+    _OPTIONAL_NUMBERS = ("disp_min", "disp_max", "n_labels", "smooth_truncation", "subpixel_zncc_weight",
+                         "spacing_m", "depth_per_disparity_m", "bradley_window", "view_radius", "threads")
+
+    def _check_number_types(self) -> None:
+        """Every numeric field holds a real number (an integer where its default is one): a string or
+        None where a number belongs is a one-line :class:`DepthError` naming the field, not a
+        comparison's TypeError deep inside a check."""
+        for spec in fields(self):
+            default = spec.default
+            value = getattr(self, spec.name)
+            optional = spec.name in self._OPTIONAL_NUMBERS
+            if optional and value is None:
+                continue
+            if isinstance(default, bool) or not (optional or isinstance(default, (int, float))):
+                continue
+            integral = isinstance(default, int) or spec.name in ("n_labels", "bradley_window", "view_radius", "threads")
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+                kind = "an integer" if integral else "a number"
+                raise DepthError(f"DepthConfig.{spec.name} must be {kind}{' or None' if optional else ''}, "
+                                 f"got {value!r}")
+            if integral and float(value) != int(value):
+                raise DepthError(f"DepthConfig.{spec.name} must be an integer, got {value!r}")
 
 #: The published costs as they are: Eq. 5's phase shift, no flat-fielding, no sample weights, Jeon et al.'s τ, no
 #: shadow fill, no ZNCC term (and round 1's padding of a swept range, so the baselines stay as they were measured).
@@ -622,7 +647,8 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
 
     def photometric():
         sigma = max(noise_sigma(views), 1.0 / (255.0 * math.sqrt(12.0)))
-        flat = flat_field(views, coarse_map, offsets, config.photometric, config.photometric_sigma_px, base_w)
+        flat = flat_field(views, coarse_map, offsets, config.photometric, config.photometric_sigma_px, base_w,
+                          threads=_threads(config))
         bad = bad_views(views, base_w, flat if config.photometric != "none" else None, offsets) \
             if config.exclude_bad_views else {}
         if (0, 0) in bad:
@@ -756,9 +782,10 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
     keep("matched", volume)
     if config.cost_filter:
         def filtered():
-            out = filter_cost_volume(volume, ref, config.filter_radius, config.filter_eps)
+            out = filter_cost_volume(volume, ref, config.filter_radius, config.filter_eps, threads=_threads(config))
             ev = (None if evidence_volume is None
-                  else filter_cost_volume(evidence_volume, ref, config.filter_radius, config.filter_eps))
+                  else filter_cost_volume(evidence_volume, ref, config.filter_radius, config.filter_eps,
+                                           threads=_threads(config)))
             return out, ev
 
         volume, evidence_volume = timer.run("filter", filtered)
@@ -799,7 +826,7 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
     if config.subpixel:
         def refine_labels():
             share = detail_share if evidence_volume is not None else None
-            diagnostics["subpixel_zncc_weight"] = config.zncc_weight if share is None else share
+            diagnostics["subpixel_zncc_weight"] = (config.zncc_weight if use_zncc else 0.0) if share is None else share
             detail = volume if share is None else _detail_volume(evidence_volume, volume, share / config.zncc_weight)
             return subpixel_refine(detail, labels, config.subpixel_search_labels if share is not None else 0)
 

@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     from tqdm import tqdm
 
     from depth.bench.sample_assets import SAMPLE_SYNTH_CONFIG
-    from depth.report import add_report_option, markdown_table, publish_report
+    from depth.report import add_report_option, command_line, markdown_table, publish_report
     from palpation.end_to_end import SLOPE_BANDS, parallax_configs
 
     parser = argparse.ArgumentParser(prog="python -m palpation.bench_detail", description=__doc__.split("\n")[0])
@@ -142,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
             "## One stage left out (or changed) at a time, from the default", "",
             markdown_table(["seed", "parallax", "variant"] + band_cols, ablation_rows)])])
     publish_report(args.report, "Depth detail: where the fine relief is lost, stage by stage", body,
-                   {"cases": data}, command="python -m palpation.bench_detail " + " ".join(argv or []))
+                   {"cases": data}, command=command_line("python -m palpation.bench_detail", argv))
     return 0
 
 

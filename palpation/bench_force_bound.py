@@ -108,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     from tqdm import tqdm
 
     from depth.estimation.heightfield import Heightfield
-    from depth.report import markdown_table, write_report
+    from depth.report import command_line, markdown_table, write_report
     from palpation.denoise import NoiseSpectrum
     from palpation.local_wiener import denoise_local, patch_cells
     from palpation.noise_bench import CORRELATION_CELLS, add_noise, generated_surface, run_case
@@ -175,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
         "much as this code's), once per surface at load time, not per servo tick (`z_std_m` ladder included)."])
     write_report(Path(args.out) / "force_bound.md", "Oracle bounds of the noise rejection (25 µm correlated error)",
                  body, {"rows": rows, "bands": bands, "band_edges_cyc_per_mm": list(edges), "load_time": cost},
-                 command="python -m palpation.bench_force_bound " + " ".join(argv or []))
+                 command=command_line("python -m palpation.bench_force_bound", argv))
     print(body)
     return 0
 

@@ -81,6 +81,10 @@ def centre_correction(view: np.ndarray, weights: str | os.PathLike | None = None
         raise CGANWeightsError(f"normalise 'cgan_shared' needs a gain-field generator (output 'gain'); "
                                f"{weights or 'the bundled generator'} has the {model.config.output!r} head")
     view = np.ascontiguousarray(view, dtype=np.float32)
+    if view.ndim != 3 or view.shape[-1] != 3:
+        raise ValueError(f"cgan_shared: the centre view must be (H, W, 3), got shape {view.shape}")
+    if not np.isfinite(view).all():
+        raise ValueError("cgan_shared: the centre view holds NaN or infinite samples")
     model.eval()
     with torch.no_grad():
         x = torch.from_numpy(view[None]).permute(0, 3, 1, 2) * 2.0 - 1.0
@@ -101,6 +105,16 @@ def _low_pass(field: np.ndarray, sigma_px: float) -> np.ndarray:
     return ndimage.gaussian_filter(np.asarray(field, np.float64), (sigma_px, sigma_px, 0), mode="reflect")
 
 
+def _check_options(correction: str, sigma_px: float) -> None:
+    """One-line errors for the method's options (``correction``, ``sigma_px``)."""
+    if correction not in CORRECTIONS:
+        raise ValueError(f"cgan_shared correction must be one of {CORRECTIONS}, got {correction!r}")
+    if isinstance(sigma_px, bool) or not isinstance(sigma_px, (int, float)) or not sigma_px >= 0:
+        raise ValueError(f"cgan_shared sigma_px must be a number >= 0, got {sigma_px!r}")
+    if correction == "ratio" and sigma_px == 0:
+        raise ValueError("cgan_shared correction 'ratio' needs sigma_px > 0 (the ratio holds the centre view's texture)")
+
+
 def apply_shared_correction(views: np.ndarray, fields: dict[str, Any], centre_view: np.ndarray,
                             correction: str = DEFAULT_CORRECTION, sigma_px: float = DEFAULT_SIGMA_PX,
                             keep_levels: bool = True) -> np.ndarray:
@@ -111,11 +125,13 @@ def apply_shared_correction(views: np.ndarray, fields: dict[str, Any], centre_vi
     one factor, and a shift between two views passes through a ``"gain"`` / ``"ratio"`` field
     exactly where the field is flat.
     """
-    if correction not in CORRECTIONS:
-        raise ValueError(f"cgan_shared correction must be one of {CORRECTIONS}, got {correction!r}")
-    if not sigma_px >= 0:
-        raise ValueError(f"cgan_shared sigma_px must be >= 0, got {sigma_px!r}")
+    _check_options(correction, sigma_px)
     views = np.asarray(views, np.float32)
+    if views.ndim != 4:
+        raise ValueError(f"cgan_shared: views must be (N, H, W, 3), got shape {views.shape}")
+    missing = [k for k in ("log_gain", "log_exponent", "scale", "output") if k not in fields]
+    if missing:
+        raise ValueError(f"cgan_shared: the correction's fields lack {', '.join(missing)} (use centre_correction)")
     if views.shape[1:] != np.shape(fields["log_gain"]):
         raise ValueError(f"views {views.shape[1:]} and the correction's fields {np.shape(fields['log_gain'])} differ in size")
     if correction == "tone":
@@ -157,5 +173,6 @@ def cgan_shared_views(views: np.ndarray, centre: int | None = None, correction: 
     centre = n // 2 if centre is None else int(centre)
     if not 0 <= centre < n:
         raise ValueError(f"cgan_shared centre must index one of the {n} views, got {centre}")
+    _check_options(correction, sigma_px)  # before the generator runs
     fields = centre_correction(views[centre], weights)
     return apply_shared_correction(views, fields, views[centre], correction, sigma_px, keep_levels)

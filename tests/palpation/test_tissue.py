@@ -327,9 +327,14 @@ def test_a_new_height_gain_retabulates_from_the_cached_node_law_to_the_same_tabl
     params = TissueParams(inclusions=(Inclusion(x_mm=1.0, y_mm=1.0, radius_mm=0.5, depth_mm=1.0),))
     info = load_profile("sim")
     _node_force.cache_clear()
-    fresh = build_tissue(params, 2.0, info, extent_m=(3e-3, 3e-3), max_nodes=8)
-    build_tissue(params, 1.0, info, extent_m=(3e-3, 3e-3), max_nodes=8)
+    fresh_1 = build_tissue(params, 1.0, info, extent_m=(3e-3, 3e-3), max_nodes=8)  # uncached references
+    _node_force.cache_clear()
+    fresh_2 = build_tissue(params, 2.0, info, extent_m=(3e-3, 3e-3), max_nodes=8)
     hits_before = _node_force.cache_info().hits
-    again = build_tissue(params, 2.0, info, extent_m=(3e-3, 3e-3), max_nodes=8)
+    cached_1 = build_tissue(params, 1.0, info, extent_m=(3e-3, 3e-3), max_nodes=8)  # served by gain 2.0's cache
     assert _node_force.cache_info().hits > hits_before  # the kernel was not integrated again
-    assert again.force_n == fresh.force_n and again.energy_j == fresh.energy_j and again.step_m == fresh.step_m
+    for cached, fresh in ((cached_1, fresh_1), (build_tissue(params, 2.0, info, extent_m=(3e-3, 3e-3), max_nodes=8),
+                                                fresh_2)):
+        assert cached.force_n == fresh.force_n and cached.energy_j == fresh.energy_j
+        assert cached.step_m == fresh.step_m
+    assert fresh_1.step_m != fresh_2.step_m  # the gain does change the tables

@@ -161,7 +161,9 @@ def bench_noise(heightfield: str | None, noises: Sequence[str], levels_um: Seque
     if workers > 1:  # the cases are independent and seeded: the same rows in the same order
         import multiprocessing
 
-        with multiprocessing.get_context("fork").Pool(workers) as pool:
+        # forkserver where the platform has it: no fork of a parent that may hold torch/OpenMP or tqdm threads
+        method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+        with multiprocessing.get_context(method).Pool(workers) as pool:
             for rows in tqdm(pool.imap(_job_cases, work), total=len(work), desc="bench-noise", disable=not progress):
                 cases += rows
     else:

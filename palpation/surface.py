@@ -92,15 +92,15 @@ class SurfaceParams:
             raise ValueError(f"SurfaceParams.denoise must be one of {DENOISE_METHODS}, got {self.denoise!r}")
 
 
-def denoised_heights(z: np.ndarray, params: SurfaceParams, z_std_m: np.ndarray | None = None,
-                     spacing_m: tuple[float, float] | None = None) -> np.ndarray:
+def denoised_heights(z: np.ndarray, params: SurfaceParams, z_std_m: np.ndarray | None,
+                     spacing_m: tuple[float, float]) -> np.ndarray:
     """``z`` (metres) after the noise rejection ``params.denoise`` (float64, metres).
 
-    ``spacing_m`` (dy, dx), metres: sets the locally adaptive filter's patch
-    (:func:`palpation.local_wiener.patch_cells`); ``None`` takes the bundled sample's 80 µm.
+    ``spacing_m`` (dy, dx), metres: the grid's spacing, which sets the locally adaptive
+    filter's patch on the skin (:func:`palpation.local_wiener.patch_cells`).
     """
     out = np.asarray(z, dtype=np.float64)
-    patch = patch_cells(spacing_m if spacing_m is not None else (80e-6, 80e-6))
+    patch = patch_cells(spacing_m)
     if params.denoise in ("wiener", "global") and z_std_m is not None:
         return denoise_with_std(out, z_std_m, patch_cells=patch if params.denoise == "wiener" else None)
     if params.denoise in ("wiener", "spectral"):

@@ -118,7 +118,7 @@ def test_uncertainty_smooths_only_where_it_is_claimed():
     noisy = add_noise(clean, "white", 20e-6, seed=3)
     std = np.full(clean.z.shape, 0.05e-6, np.float32)
     std[:, : clean.z.shape[1] // 2] = 20e-6  # the left half says it is noisy
-    out = denoised_heights(noisy.z, SurfaceParams(), std)
+    out = denoised_heights(noisy.z, SurfaceParams(), std, noisy.spacing_m)
     half = clean.z.shape[1] // 2
     right = out[:, half + 8:] - noisy.z[:, half + 8:]
     left_err = np.std(out[8:-8, 8:half - 8] - clean.z[8:-8, 8:half - 8])

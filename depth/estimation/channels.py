@@ -28,8 +28,8 @@ def channel_max(image: np.ndarray) -> np.ndarray:
 def channel_mean(image: np.ndarray) -> np.ndarray:
     """``image.mean(axis=-1)`` of a float (..., C) array, computed plane by plane (float32 stays float32)."""
     image = np.asarray(image)
-    if image.dtype.kind != "f":
-        return image.mean(axis=-1)
+    if image.dtype not in (np.float32, np.float64) or image.shape[-1] > 4:
+        return image.mean(axis=-1)  # NumPy sums these pairwise or in a wider type: not the same bits
     out = np.array(image[..., 0], copy=True)
     for c in range(1, image.shape[-1]):
         out += image[..., c]

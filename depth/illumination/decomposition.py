@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from depth.estimation.channels import channel_max
+
 __all__ = ["Decomposition", "intrinsic_decomposition", "reflectance_views", "on_value_channel", "check_views"]
 
 _EPS = 1.0 / 512.0
@@ -52,7 +54,7 @@ def on_value_channel(views: np.ndarray, new_value: np.ndarray) -> np.ndarray:
 
     Equivalent to an HSV round trip: RGB scales by ``new / V`` (grey where V = 0).
     """
-    v = views.max(axis=-1)
+    v = channel_max(views)
     new_value = np.clip(new_value, 0.0, 1.0)
     scale = np.where(v > 1e-6, new_value / np.maximum(v, 1e-6), 0.0)[..., None]
     out = np.where((v > 1e-6)[..., None], views * scale, new_value[..., None])
@@ -251,7 +253,7 @@ def reflectance_views(views: np.ndarray, shared_illumination: bool = False, **op
     for all views.  ``options`` go to :func:`intrinsic_decomposition`.
     """
     views = check_views(views)
-    value = views.max(axis=-1)
+    value = channel_max(views)
     if shared_illumination and len(views) > 1:
         l_centre = intrinsic_decomposition(value[len(views) // 2], **options).l
         s = np.log(np.clip(value.astype(np.float64), _EPS, 1.0))

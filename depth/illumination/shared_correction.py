@@ -46,6 +46,7 @@ import numpy as np
 
 from depth.illumination.cgan import (apply_gain_fields, cached_generator, exposure_scale,
                                      remember_single_view_output)
+from depth.estimation.channels import channel_max
 from depth.illumination.decomposition import check_views
 
 __all__ = ["CORRECTIONS", "DEFAULT_CORRECTION", "DEFAULT_SIGMA_PX", "centre_correction", "apply_shared_correction",
@@ -150,10 +151,10 @@ def apply_shared_correction(views: np.ndarray, fields: dict[str, Any], centre_vi
     if keep_levels:  # the matching recognises clipped and black samples by their level (photometric.py)
         from depth.estimation.photometric import BLACK_LEVEL, SATURATION_LEVEL
 
-        peak = views.max(axis=-1)
+        peak = channel_max(views)
         kept = (peak >= SATURATION_LEVEL) | (peak <= BLACK_LEVEL)
         np.copyto(out, views, where=kept[..., None])  # a clipped or black sample stays what it was
-        lifted = ~kept & (out.max(axis=-1) <= BLACK_LEVEL)  # no sample becomes black that was not
+        lifted = ~kept & (channel_max(out) <= BLACK_LEVEL)  # no sample becomes black that was not
         np.maximum(out, np.float32(BLACK_LEVEL * 1.01), out=out, where=lifted[..., None])
     return out
 

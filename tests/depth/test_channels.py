@@ -8,8 +8,8 @@ import pytest
 from depth.estimation.channels import channel_max, channel_mean
 
 
-@pytest.mark.parametrize("shape", [(5, 7, 3), (2, 3, 16, 20, 3), (10, 4), (6, 1)])
-@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("shape", [(5, 7, 3), (2, 3, 16, 20, 3), (10, 4), (6, 1), (40, 9), (12, 16)])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64, np.float16])
 def test_channel_reductions_match_numpy(shape, dtype) -> None:
     image = (np.random.default_rng(3).random(shape) * 3).astype(dtype)
     image[0, ..., 0] = np.nan if image.ndim > 2 else image[0, 0]  # NaN propagates as in NumPy

@@ -75,7 +75,8 @@ class Inverse3Firmware:
             elif head == FORCE:
                 if len(buf) < 13:
                     break
-                force_native = np.frombuffer(bytes(buf[1:13]), dtype="<f4").astype(np.float64)
+                with np.errstate(invalid="ignore"):  # a signalling NaN from the wire: refused just below
+                    force_native = np.frombuffer(bytes(buf[1:13]), dtype="<f4").astype(np.float64)
                 del buf[:13]
                 if not self.awake or not np.all(np.isfinite(force_native)):
                     continue

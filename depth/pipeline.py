@@ -4,11 +4,12 @@
 
 =============  ===============================================================================
 normalise      illumination seam, ``depth.illumination.normalise.normalise_lightfield(lf, config.normalise)``
-guide          optional: the guide image of the cost-slice filter and the texture mask, ``config.guide``
-               applied to the input's centre view (default: the matched centre view)
 coarse         gain-invariant coarse sweep: label range (when nothing gives one) and a smooth map
 photometric    flat-fielding of every view against the centre (parallax-aware), noise σ -> τ1/τ2,
                per-sample weights (saturated, black, specular), bad views left out with a warning
+guide          the guide image of the cost-slice filter and the texture mask: ``config.guide`` applied
+               to the input's centre view (default ``"cgan"``, the paper's CGAN output; None: the
+               matched centre view)
 value          HSV V channel of every view, bilateral-filtered (input of Eq. 9)
 cost           C_μ1 (Eq. 6) and C_μ2 (Eq. 9) with the phase shift of Eq. 5, then C_μ (Eq. 11)
 zncc           a ZNCC term mixed into C_μ (``zncc_weight``; ``depth.estimation.zncc``)
@@ -75,7 +76,7 @@ DEFAULT_N_LABELS = 25
 #: (``spacing / tan(1.4°)`` between neighbouring views, about 1.23 mm).
 DEFAULT_DEPTH_PER_DISPARITY_M = lytro_depth_per_disparity_m()
 
-STAGES = ("normalise", "guide", "coarse", "photometric", "value", "cost", "zncc", "filter", "confidence", "shadow",
+STAGES = ("normalise", "coarse", "photometric", "guide", "value", "cost", "zncc", "filter", "confidence", "shadow",
           "graph_cut", "wmf", "subpixel", "hole_fill", "shadow_fill", "curvature", "uncertainty", "heightfield")
 
 
@@ -101,8 +102,11 @@ class DepthConfig:
     normalise_options: dict[str, Any] = field(default_factory=dict)
     # guide image of the cost-slice filter and the texture mask (Sec. 3.2: the paper's CGAN output);
     # None: the centre view that is matched (after ``normalise``); else a normalise method applied
-    # to the input's centre view, so each use of a normaliser can be measured on its own (issue 11)
-    guide: str | None = None
+    # to the input's centre view, so each use of a normaliser can be measured on its own (issue 11).
+    # Ours, measured (reports/bench_normalise*.md): the CGAN guide is within 2 % of no guide under
+    # diffuse light and better under grazing and flash light on all three renderers, so it is the
+    # default; the CGAN-normalised views for matching are not (worse under the held-out flash)
+    guide: str | None = "cgan"
     guide_options: dict[str, Any] = field(default_factory=dict)
     auto_exposure: bool = True  # ours: stretch dark data (e.g. 12-bit in uint16) to [0, 1]
     # labels (None: metadata disp_min/disp_max, else a coarse sweep of the data, else DEFAULT_DISPARITY_RANGE)
@@ -296,9 +300,9 @@ class DepthConfig:
             if integral and float(value) != int(value):
                 raise DepthError(f"DepthConfig.{spec.name} must be an integer, got {value!r}")
 
-#: The published costs as they are: Eq. 5's phase shift, no flat-fielding, no sample weights, Jeon et al.'s τ, no
-#: shadow fill, no ZNCC term (and round 1's padding of a swept range, so the baselines stay as they were measured).
-PUBLISHED_COSTS: dict[str, Any] = {"photometric": "none", "sample_weights": False, "tau_from_noise": False,
+#: The published costs as they are: the matched centre view as the guide (no CGAN), Eq. 5's phase shift, no
+#: flat-fielding, no sample weights, Jeon et al.'s τ, no shadow fill, no ZNCC term (and round 1's padding of a swept range, so the baselines stay as they were measured).
+PUBLISHED_COSTS: dict[str, Any] = {"guide": None, "photometric": "none", "sample_weights": False, "tau_from_noise": False,
                                    "shadow_fill": False,
                                    "noise_weights": False, "shift_method": "phase", "zncc_weight": 0.0,
                                    "range_min_pad_px": 0.08}  # the baselines' swept range as before round 2

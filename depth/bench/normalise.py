@@ -47,9 +47,9 @@ LIGHTINGS: dict[str, dict[str, Any]] = {name: {"light": name} for name in LIGHTS
 
 #: Variant id -> (label, DepthConfig overrides).
 VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
-    "matching": ("matching alone", {}),
-    "normalise-cgan": ("normalise=cgan", {"normalise": "cgan"}),
-    "normalise-fusion": ("normalise=fusion", {"normalise": "fusion"}),
+    "matching": ("matching alone", {"guide": None}),
+    "normalise-cgan": ("normalise=cgan", {"normalise": "cgan", "guide": None}),
+    "normalise-fusion": ("normalise=fusion", {"normalise": "fusion", "guide": None}),
     "guide-cgan": ("guide=cgan", {"guide": "cgan"}),
     "guide-fusion": ("guide=fusion", {"guide": "fusion"}),
     "chain": ("chain (normalise=fusion, guide=cgan)", {"normalise": "fusion", "guide": "cgan"}),
@@ -60,11 +60,13 @@ SHARED_CANDIDATES: dict[str, tuple[str, float]] = {
     "gain-s0": ("gain", 0.0), "gain-s4": ("gain", 4.0), "gain-s16": ("gain", 16.0),  # the defaults: gain, 8 px
     "tone-s0": ("tone", 0.0), "tone-s8": ("tone", 8.0), "ratio-s8": ("ratio", 8.0),
 }
-VARIANTS["normalise-shared"] = ("normalise=cgan_shared (gain, sigma 8 px: its defaults)", {"normalise": "cgan_shared"})
+VARIANTS["normalise-shared"] = ("normalise=cgan_shared (gain, sigma 8 px: its defaults)",
+                                {"normalise": "cgan_shared", "guide": None})
 VARIANTS["chain-shared"] = ("chain (normalise=cgan_shared, guide=cgan)", {"normalise": "cgan_shared", "guide": "cgan"})
 for _key, (_correction, _sigma) in SHARED_CANDIDATES.items():
     _shared = {"normalise": "cgan_shared", "normalise_options": {"correction": _correction, "sigma_px": _sigma}}
-    VARIANTS[f"normalise-shared-{_key}"] = (f"normalise=cgan_shared ({_correction}, sigma {_sigma:g} px)", _shared)
+    VARIANTS[f"normalise-shared-{_key}"] = (f"normalise=cgan_shared ({_correction}, sigma {_sigma:g} px)",
+                                            {**_shared, "guide": None})
     VARIANTS[f"chain-shared-{_key}"] = (f"chain (cgan_shared {_correction}, sigma {_sigma:g} px; guide=cgan)",
                                         {**_shared, "guide": "cgan"})
 _METRICS = ("mse_x100", "badpix_007", "badpix_003", "wrinkle_fidelity")

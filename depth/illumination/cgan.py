@@ -35,12 +35,14 @@ loaded with ``torch.load(weights_only=True)``; a version-1 file gets a one-line 
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
+import threading
 from collections import OrderedDict
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 import torch
@@ -48,7 +50,7 @@ from torch import nn
 
 __all__ = [
     "GeneratorConfig", "DiscriminatorConfig", "UNetGenerator", "PatchDiscriminator", "CGANWeightsError",
-    "init_weights", "save_generator", "load_generator", "run_generator", "cgan_views",
+    "init_weights", "save_generator", "torch_threads", "SINGLE_VIEW_THREADS", "load_generator", "run_generator", "cgan_views",
     "default_weights_path", "CHECKPOINT_FORMAT", "FILE_VERSION", "blur_downsample", "blur_upsample",
     "apply_gain_fields", "exposure_scale", "cached_generator", "remember_single_view_output", "forget_generator_outputs",
 ]
@@ -417,6 +419,23 @@ def run_generator(model: UNetGenerator, views: np.ndarray, batch_size: int = 8) 
     return out
 
 
+#: torch threads of a single view's generator pass (the depth pipeline's guide, the shared correction):
+#: the convolutions' bits depend on the thread count (measured on the bundled sample: up to 1.8e-7
+#: between 1 and 2 threads), so a fixed count keeps the depth map the same on every machine.
+SINGLE_VIEW_THREADS = 1
+
+
+@contextlib.contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """Run the block with ``n`` torch intra-op threads, then restore the previous count."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
 def cached_generator(weights: str | os.PathLike | None = None) -> UNetGenerator:
     """The generator of ``weights`` (default: the bundled one, :func:`default_weights_path`), loaded
     once per file and modification time."""
@@ -431,6 +450,8 @@ def cached_generator(weights: str | os.PathLike | None = None) -> UNetGenerator:
 #: view once - the shared correction stores its centre output here and the guide finds it.
 _SINGLE_VIEW_OUTPUTS: "OrderedDict[tuple[int, str], tuple[UNetGenerator, np.ndarray]]" = OrderedDict()
 _SINGLE_VIEW_CACHE_SIZE = 2
+#: Guards the store: pipelines may run in threads side by side (a lookup, a move and an eviction are not atomic).
+_SINGLE_VIEW_LOCK = threading.Lock()
 
 
 def _view_key(model: UNetGenerator, view: np.ndarray) -> tuple[int, str]:
@@ -443,15 +464,26 @@ def _view_key(model: UNetGenerator, view: np.ndarray) -> tuple[int, str]:
 def remember_single_view_output(model: UNetGenerator, view: np.ndarray, output: np.ndarray) -> None:
     """Store ``model``'s output (H, W, C) of ``view`` (H, W, C), for :func:`cgan_views` of that view."""
     key = _view_key(model, view)
-    _SINGLE_VIEW_OUTPUTS[key] = (model, np.array(output, dtype=np.float32))  # the model held: its id stays its own
-    _SINGLE_VIEW_OUTPUTS.move_to_end(key)
-    while len(_SINGLE_VIEW_OUTPUTS) > _SINGLE_VIEW_CACHE_SIZE:
-        _SINGLE_VIEW_OUTPUTS.popitem(last=False)
+    stored = (model, np.array(output, dtype=np.float32))  # the model held: its id stays its own
+    with _SINGLE_VIEW_LOCK:
+        _SINGLE_VIEW_OUTPUTS[key] = stored
+        _SINGLE_VIEW_OUTPUTS.move_to_end(key)
+        while len(_SINGLE_VIEW_OUTPUTS) > _SINGLE_VIEW_CACHE_SIZE:
+            _SINGLE_VIEW_OUTPUTS.popitem(last=False)
+
+
+def _remembered_output(model: UNetGenerator, view: np.ndarray) -> np.ndarray | None:
+    """A copy of the stored output of ``view`` (H, W, C) by ``model``, or None."""
+    key = _view_key(model, view)
+    with _SINGLE_VIEW_LOCK:
+        hit = _SINGLE_VIEW_OUTPUTS.get(key)
+    return None if hit is None else hit[1].copy()
 
 
 def forget_generator_outputs() -> None:
     """Empty the store of :func:`remember_single_view_output` (e.g. before timing a run)."""
-    _SINGLE_VIEW_OUTPUTS.clear()
+    with _SINGLE_VIEW_LOCK:
+        _SINGLE_VIEW_OUTPUTS.clear()
 
 
 def cgan_views(views: np.ndarray, weights: str | os.PathLike | None = None, batch_size: int = 8,
@@ -464,11 +496,12 @@ def cgan_views(views: np.ndarray, weights: str | os.PathLike | None = None, batc
     """
     model = cached_generator(weights)
     views = np.asarray(views, dtype=np.float32)
-    if views.ndim == 4 and views.shape[0] == 1:
-        key = _view_key(model, views[0])
-        if key in _SINGLE_VIEW_OUTPUTS:
-            return _SINGLE_VIEW_OUTPUTS[key][1][None].copy()
-        out = run_generator(model, views, batch_size=batch_size)
+    if views.ndim == 4 and views.shape[0] == 1 and views.shape[-1] == model.config.in_channels:
+        hit = _remembered_output(model, views[0])  # stored only after run_generator checked that view
+        if hit is not None:
+            return hit[None]
+        with torch_threads(SINGLE_VIEW_THREADS):
+            out = run_generator(model, views, batch_size=batch_size)
         remember_single_view_output(model, views[0], out[0])
         return out
     return run_generator(model, views, batch_size=batch_size)

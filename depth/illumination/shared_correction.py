@@ -44,8 +44,8 @@ from typing import Any
 
 import numpy as np
 
-from depth.illumination.cgan import (apply_gain_fields, cached_generator, exposure_scale,
-                                     remember_single_view_output)
+from depth.illumination.cgan import (SINGLE_VIEW_THREADS, apply_gain_fields, cached_generator, exposure_scale,
+                                     remember_single_view_output, torch_threads)
 from depth.estimation.channels import channel_max
 from depth.illumination.decomposition import check_views
 
@@ -87,7 +87,7 @@ def centre_correction(view: np.ndarray, weights: str | os.PathLike | None = None
     if not np.isfinite(view).all():
         raise ValueError("cgan_shared: the centre view holds NaN or infinite samples")
     model.eval()
-    with torch.no_grad():
+    with torch.no_grad(), torch_threads(SINGLE_VIEW_THREADS):  # the same bits on every machine
         x = torch.from_numpy(view[None]).permute(0, 3, 1, 2) * 2.0 - 1.0
         log_gain, log_exponent = model.fields(x)
         scale = exposure_scale(x)

@@ -116,3 +116,32 @@ def test_clipped_and_black_samples_keep_their_level(rng):
     assert out[10:12].max(-1).min() > 0.01 and np.allclose(out[5:9], np.exp(-1.0) * view[5:9], rtol=1e-6)
     plain = apply_shared_correction(view[None], _constant_fields(24, -1.0), view, "gain", 0.0, keep_levels=False)[0]
     assert plain[:4].max() < 0.5  # without it the clipped rows would be dimmed
+
+
+def test_remembered_outputs_stay_right_when_pipelines_run_in_threads(rng):
+    """The store of single-view outputs is shared by every thread: each thread gets its own view's output."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    torch.set_num_threads(1)
+    model = cgan.cached_generator()
+    views = [rng.uniform(0.2, 0.8, (1, 24, 28, 3)).astype(np.float32) for _ in range(6)]
+    expected = [cgan.run_generator(model, v)[0] for v in views]
+    cgan.forget_generator_outputs()
+    with ThreadPoolExecutor(3) as pool:  # more views than the store holds: evictions race with lookups
+        got = list(pool.map(lambda k: normalise_views(views[k % 6], "cgan")[0], range(24)))
+    for k, out in enumerate(got):
+        np.testing.assert_array_equal(out, expected[k % 6])
+
+
+def test_single_view_generator_pass_gives_the_same_bits_at_any_torch_thread_count(rng):
+    """The depth pipeline's guide runs the generator on the centre view: its bits must not depend on
+    the machine's cores (torch's convolutions round differently with other thread counts)."""
+    view = rng.uniform(0.2, 0.8, (1, 40, 44, 3)).astype(np.float32)
+    outs = []
+    for threads in (2, 1):
+        torch.set_num_threads(threads)
+        cgan.forget_generator_outputs()
+        outs.append(normalise_views(view, "cgan")[0])
+        assert torch.get_num_threads() == threads  # restored after the pass
+    np.testing.assert_array_equal(outs[0], outs[1])
+    torch.set_num_threads(1)

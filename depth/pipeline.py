@@ -121,6 +121,8 @@ class DepthConfig:
     # photometric invariance across views (ours, depth.estimation.photometric)
     photometric: str = "poly"  # flat-field mode; "none" = the published costs as they are
     photometric_sigma_px: float = 8.0  # low-pass of the gain fields
+    photometric_poly_degree: int = 2  # total degree of the "poly" mode's log-gain polynomial
+    photometric_passes: int = 1  # the flat-field repeated on its own output (removes the low-pass ratio's bias)
     sample_weights: bool = False  # saturated / black samples excluded per pixel and view (measured: off)
     specular_weights: bool = True  # and view-dependent highlights down-weighted
     exclude_bad_views: bool = True  # unusable views left out with a DepthWarning
@@ -262,6 +264,10 @@ class DepthConfig:
             raise DepthError(f"DepthConfig.shadow_dark_level must lie in (0, 1), got {self.shadow_dark_level!r}")
         if self.photometric not in FLAT_FIELD_MODES:
             raise DepthError(f"DepthConfig.photometric must be one of {FLAT_FIELD_MODES}, got {self.photometric!r}")
+        if self.photometric_passes < 1:
+            raise DepthError(f"DepthConfig.photometric_passes must be >= 1, got {self.photometric_passes!r}")
+        if not 1 <= self.photometric_poly_degree <= 6:
+            raise DepthError(f"DepthConfig.photometric_poly_degree must lie in 1..6, got {self.photometric_poly_degree!r}")
         if self.subpixel_zncc_weight is not None and not 0.0 <= self.subpixel_zncc_weight <= 1.0:
             raise DepthError(f"DepthConfig.subpixel_zncc_weight must lie in [0, 1] or be None, "
                              f"got {self.subpixel_zncc_weight!r}")
@@ -652,7 +658,8 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
     def photometric():
         sigma = max(noise_sigma(views), 1.0 / (255.0 * math.sqrt(12.0)))
         flat = flat_field(views, coarse_map, offsets, config.photometric, config.photometric_sigma_px, base_w,
-                          threads=_threads(config))
+                          threads=_threads(config), poly_degree=config.photometric_poly_degree,
+                          passes=config.photometric_passes)
         bad = bad_views(views, base_w, flat if config.photometric != "none" else None, offsets) \
             if config.exclude_bad_views else {}
         if (0, 0) in bad:

@@ -129,13 +129,14 @@ def _low_pass(image: np.ndarray, sigma_px: float) -> np.ndarray:
     return cv2.GaussianBlur(image, (0, 0), sigma_px, borderType=cv2.BORDER_REFLECT)
 
 
-def _poly_basis(h: int, w: int, step: int) -> tuple[np.ndarray, np.ndarray, tuple[slice, slice]]:
-    """Quadratic basis on a subsampled grid (N, 6) and on the full grid (6, H, W)."""
+def _poly_basis(h: int, w: int, step: int, degree: int = 2) -> tuple[np.ndarray, np.ndarray, tuple[slice, slice]]:
+    """Polynomial basis of total degree ``degree`` (terms x^i y^j, i + j <= degree; 6 terms for the
+    quadratic) on a subsampled grid (N, T) and on the full grid (T, H, W)."""
     yy, xx = np.meshgrid(np.linspace(-1.0, 1.0, h, dtype=np.float32), np.linspace(-1.0, 1.0, w, dtype=np.float32),
                          indexing="ij")
-    full = np.stack([np.ones_like(xx), xx, yy, xx * xx, xx * yy, yy * yy])
+    full = np.stack([xx ** (total - j) * yy ** j for total in range(degree + 1) for j in range(total + 1)])
     sub = (slice(step // 2, None, step), slice(step // 2, None, step))
-    return full[:, sub[0], sub[1]].reshape(6, -1).T.astype(np.float64), full, sub
+    return full[:, sub[0], sub[1]].reshape(len(full), -1).T.astype(np.float64), full, sub
 
 
 def _robust_fit(basis: np.ndarray, target: np.ndarray, weight: np.ndarray, iterations: int = 3
@@ -158,7 +159,8 @@ def _robust_fit(basis: np.ndarray, target: np.ndarray, weight: np.ndarray, itera
 
 
 def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple[int, int]], mode: str = "poly",
-               sigma_px: float = 8.0, weights: np.ndarray | None = None, threads: int | None = None) -> FlatField:
+               sigma_px: float = 8.0, weights: np.ndarray | None = None, threads: int | None = None,
+               poly_degree: int = 2, passes: int = 1) -> FlatField:
     """Divide each view in ``offsets`` by its gain field relative to the centre (module docstring).
 
     ``views`` (U, V, H, W, 3) float32 (not modified); ``coarse`` the coarse sweep's smooth
@@ -167,9 +169,26 @@ def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple
     ``sigma_px``, so they are estimated on views area-downsampled by ``sigma_px / 2`` and
     interpolated back (bilinear) before the division.  ``threads``: views corrected on that many
     threads (default all cores; each view on its own, so the result does not depend on it).
+    ``poly_degree``: total degree of the ``"poly"`` mode's log-gain polynomial (2: quadratic).
+    ``passes``: the correction repeated on its own output this many times, the fields multiplied.
+    The ratio of two low-passes is not the ratio of the gains where a gain curves within the
+    low-pass (a bias of order ``sigma_px``² times the field's curvature: a moving falloff's
+    residue); a second pass sees a nearly flat ratio, where the low-pass is unbiased.  The
+    residual RMS and log-gain RMS reported are the first pass's (the fit of the whole field),
+    the mean gain the product over passes.
     """
     if mode not in FLAT_FIELD_MODES:
         raise ValueError(f"flat-field mode must be one of {FLAT_FIELD_MODES}, got {mode!r}")
+    if not 1 <= poly_degree <= 6:
+        raise ValueError(f"flat-field poly_degree must lie in 1..6, got {poly_degree!r}")
+    if passes < 1:
+        raise ValueError(f"flat-field passes must be >= 1, got {passes!r}")
+    if passes > 1 and mode != "none":
+        first = flat_field(views, coarse, offsets, mode, sigma_px, weights, threads, poly_degree)
+        rest = flat_field(first.views, coarse, offsets, mode, sigma_px, weights, threads, poly_degree, passes - 1)
+        first.views = rest.views
+        first.mean_gain = {k: g * rest.mean_gain[k] for k, g in first.mean_gain.items()}
+        return first
     out = FlatField(views=np.array(views, dtype=np.float32, copy=True))
     if mode == "none":
         return out
@@ -188,7 +207,7 @@ def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple
     ref_w = small(weights[uc, vc]) if weights is not None else np.ones((hs, ws), np.float32)
     coarse_s = small(coarse) / np.float32(factor) if coarse is not None else None
     grid = np.meshgrid(np.arange(ws, dtype=np.float32), np.arange(hs, dtype=np.float32))
-    basis, full_basis, sub = _poly_basis(hs, ws, 1)
+    basis, full_basis, sub = _poly_basis(hs, ws, 1, poly_degree)
     border = max(1, int(min(hs, ws) * 0.05))
     inner = np.zeros((hs, ws), np.float32)
     inner[border:-border, border:-border] = 1.0

@@ -55,6 +55,38 @@ def test_flat_field_undoes_moving_vignetting_and_leaves_equal_views_alone(rng):
     assert np.abs(same - views)[:, :, 8:-8, 8:-8].max() < 0.01  # equal views: (nearly) equal views
 
 
+def test_second_pass_and_higher_degree_follow_a_steep_moving_cos4_falloff(rng):
+    views = _plane(rng, 0.4)
+    n, _, h, w, _ = views.shape
+    yy, xx = np.mgrid[-1:1:h * 1j, -1:1:w * 1j]
+    vign = views.copy()
+    for u in range(n):
+        for v in range(n):  # a lenslet camera's cos^4 falloff whose centre moves with the view (steep)
+            r2 = ((yy - 0.5 * (u - 2) / 2) ** 2 + (xx - 0.5 * (v - 2) / 2) ** 2) / 2
+            vign[u, v] = views[u, v] * (1 / (1 + 1.5 * r2) ** 2)[..., None]
+    coarse = np.full((h, w), 0.4, np.float32)
+    inner = (slice(8, -8), slice(8, -8))
+    expected = views[0, 0] * (vign[2, 2] / views[2, 2])
+
+    def error(**kw):
+        fixed = flat_field(vign, coarse, _offsets(5), "poly", **kw)
+        return float(np.median(np.abs(fixed.views[0, 0][inner] / expected[inner] - 1))), fixed
+
+    one, first = error()
+    two, second = error(passes=2)
+    quartic, _ = error(passes=2, poly_degree=4)
+    assert two < 0.6 * one  # the low-pass ratio's bias, gone in the second pass
+    assert quartic < 0.8 * two  # the quartic fits what the quadratic leaves
+    assert second.residual_rms == first.residual_rms  # the first pass's evidence is reported
+    with pytest.raises(ValueError, match="poly_degree"):
+        flat_field(vign, coarse, _offsets(5), "poly", poly_degree=0)
+    with pytest.raises(ValueError, match="passes"):
+        flat_field(vign, coarse, _offsets(5), "poly", passes=0)
+    for bad in ({"photometric_poly_degree": 9}, {"photometric_passes": 0}):
+        with pytest.raises(DepthError, match=next(iter(bad))):
+            preset("paper", **bad)
+
+
 def test_coarse_sweep_finds_the_range_whatever_the_views_gains(rng):
     views = _plane(rng, 1.3)
     for stack in (views, _vignette(views)):

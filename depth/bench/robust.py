@@ -30,7 +30,13 @@ from depth.report import markdown_table, write_report
 __all__ = ["run_method", "camera_benchmark", "lighting_benchmark", "lighting_summary", "main"]
 
 #: Named variants of a preset, one switch off, so that what a mechanism does is measured in the same run.
-VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {"paper_no_shadow_fill": ("paper", {"shadow_fill": False})}
+VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
+    "paper_no_shadow_fill": ("paper", {"shadow_fill": False}),
+    # the flat-field's log-gain polynomial and passes (round 4's default: a quartic, twice)
+    "paper_flat_quadratic_once": ("paper", {"photometric_poly_degree": 2, "photometric_passes": 1}),
+    "paper_flat_quadratic_twice": ("paper", {"photometric_poly_degree": 2, "photometric_passes": 2}),
+    "paper_flat_quartic_once": ("paper", {"photometric_poly_degree": 4, "photometric_passes": 1}),
+}
 METHODS = ("paper", "fast", "plain_wta", "wta_mu1", "jeon", *VARIANTS)
 DEFAULT_METHODS = ("paper", "fast", "plain_wta")
 REPORTS_DIR = Path("assets/docs/reports")

@@ -170,12 +170,13 @@ def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple
     interpolated back (bilinear) before the division.  ``threads``: views corrected on that many
     threads (default all cores; each view on its own, so the result does not depend on it).
     ``poly_degree``: total degree of the ``"poly"`` mode's log-gain polynomial (2: quadratic).
-    ``passes``: the correction repeated on its own output this many times, the fields multiplied.
-    The ratio of two low-passes is not the ratio of the gains where a gain curves within the
-    low-pass (a bias of order ``sigma_px``² times the field's curvature: a moving falloff's
-    residue); a second pass sees a nearly flat ratio, where the low-pass is unbiased.  The
-    residual RMS and log-gain RMS reported are the first pass's (the fit of the whole field),
-    the mean gain the product over passes.
+    ``passes``: the field estimated again on the (small) view corrected by the fields so far, this
+    many times in all, the fields multiplied; the full-size view is divided once.  The ratio of
+    two low-passes is not the ratio of the gains where a gain curves within the low-pass (a bias
+    of order ``sigma_px``² times the field's curvature: a moving falloff's residue); a second
+    pass sees a nearly flat ratio, where the low-pass is unbiased.  The residual RMS and log-gain
+    RMS reported are the first pass's (the fit of the whole field), the mean gain the product
+    over passes.
     """
     if mode not in FLAT_FIELD_MODES:
         raise ValueError(f"flat-field mode must be one of {FLAT_FIELD_MODES}, got {mode!r}")
@@ -183,12 +184,6 @@ def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple
         raise ValueError(f"flat-field poly_degree must lie in 1..6, got {poly_degree!r}")
     if passes < 1:
         raise ValueError(f"flat-field passes must be >= 1, got {passes!r}")
-    if passes > 1 and mode != "none":
-        first = flat_field(views, coarse, offsets, mode, sigma_px, weights, threads, poly_degree)
-        rest = flat_field(first.views, coarse, offsets, mode, sigma_px, weights, threads, poly_degree, passes - 1)
-        first.views = rest.views
-        first.mean_gain = {k: g * rest.mean_gain[k] for k, g in first.mean_gain.items()}
-        return first
     out = FlatField(views=np.array(views, dtype=np.float32, copy=True))
     if mode == "none":
         return out
@@ -213,14 +208,11 @@ def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple
     inner[border:-border, border:-border] = 1.0
     fits: list = [None] * len(offsets)
 
-    def one(i: int) -> None:  # one view (threads write disjoint views; the dicts are filled in order below)
-        du, dv = offsets[i]
-        view = out.views[uc + du, vc + dv]
-        view_s = small(view)
-        use_align = coarse_s is not None and mode != "lowpass_naive"
+    def view_field(du: int, dv: int, view_s: np.ndarray, wgt: np.ndarray,
+                   use_align: bool) -> tuple[np.ndarray, float, np.ndarray]:
+        """One pass on a small view: its log-gain field in the view's own frame, the fit's residual
+        RMS and the mean log ratio per channel."""
         aligned = align_to_centre(view_s, coarse_s, du, dv, grid) if use_align else view_s
-        view_w = small(weights[uc + du, vc + dv]) if weights is not None else np.ones((hs, ws), np.float32)
-        wgt = (align_to_centre(view_w, coarse_s, du, dv, grid) if use_align else view_w) * ref_w * inner
         if mode == "gain":
             ratio = ((aligned * wgt[..., None]).sum(axis=(0, 1)) + eps) / ((ref * wgt[..., None]).sum(axis=(0, 1)) + eps)
             log_field = np.broadcast_to(np.log(ratio).astype(np.float32), view_s.shape)
@@ -251,11 +243,26 @@ def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple
         # the field lives in the centre's frame; the view's pixel q sees it at q + d (du, dv)
         if use_align:
             log_field = align_to_centre(log_field, coarse_s, du, dv, grid, inverse=True)
+        return log_field, residual, log_ratio
+
+    def one(i: int) -> None:  # one view (threads write disjoint views; the dicts are filled in order below)
+        du, dv = offsets[i]
+        view = out.views[uc + du, vc + dv]
+        view_s = small(view)
+        use_align = coarse_s is not None and mode != "lowpass_naive"
+        view_w = small(weights[uc + du, vc + dv]) if weights is not None else np.ones((hs, ws), np.float32)
+        wgt = (align_to_centre(view_w, coarse_s, du, dv, grid) if use_align else view_w) * ref_w * inner
+        # the first pass's fit is the evidence; later passes correct the small view and add their fields
+        log_field, residual, log_ratio = view_field(du, dv, view_s, wgt, use_align)
+        first_rms = float(np.sqrt(np.mean(log_field.astype(np.float64) ** 2)))
+        for _ in range(passes - 1):
+            more, _, more_ratio = view_field(du, dv, view_s / np.exp(log_field), wgt, use_align)
+            log_field = log_field + more
+            log_ratio = log_ratio + more_ratio
         gain_s = np.exp(log_field)
         gain = cv2.resize(gain_s, (w, h), interpolation=cv2.INTER_LINEAR) if factor > 1 else gain_s
         out.views[uc + du, vc + dv] = view / gain
-        fits[i] = (residual, float(np.sqrt(np.mean(log_field.astype(np.float64) ** 2))),
-                   float(np.exp(np.mean(log_ratio))))
+        fits[i] = (residual, first_rms, float(np.exp(np.mean(log_ratio))))
 
     run_strips(one, range(len(offsets)), threads)
     for (du, dv), (residual, log_gain_rms, mean_gain) in zip(offsets, fits):

@@ -21,7 +21,16 @@ default: Lytro size) it times, each ``--repeat`` times (best wall time kept), in
 * **paper, sinc shift** - the default with the 8-tap Lanczos shift instead of Eq. 5's phase
   shift (``shift_method="sinc"``): the faster shift and what it costs in accuracy;
 * with ``--opencv-reference``, **paper, OpenCV cost** - the plane-by-plane cost stage
-  (``cost_backend="opencv"``, the reference implementation of the batched one).
+  (``cost_backend="opencv"``, the reference implementation of the batched one);
+* **fresh process** (unless ``--no-fresh``): the default once in a new Python process (a
+  subprocess of this one, the light field generated there, torch's import not counted), with
+  glibc's malloc defaults (``PALPATE_MALLOC_TUNING=0``) and with the tuning that ``palpate depth``
+  applies (:mod:`depth.estimation.allocator`), with its minor page faults: what a user's first
+  run pays, which the runs above hide (they follow the plain WTA in one process).  A hash of each
+  disparity map shows that the tuning changes no bit.
+
+The benchmark process itself applies the malloc tuning first, as ``palpate depth`` does
+(``PALPATE_MALLOC_TUNING=0`` turns it off; the report says which).
 
 Each run reports wall and CPU seconds per stage, the peak resident memory of the process
 during the run (Linux ``VmHWM``, reset before each run), the memory the pipeline estimated
@@ -36,8 +45,13 @@ measured on; another seed (e.g. ``--seed 23``) is held out.
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
+import os
+import subprocess
 import sys
 import time
+from pathlib import Path
 from typing import Any, Sequence
 
 from depth.bench.decode import _reset_peak, _status_mib
@@ -76,7 +90,7 @@ def _timed_run(lf, config: DepthConfig, repeat: int) -> dict[str, Any]:
         wall, cpu = time.perf_counter() - start, time.process_time() - cpu
         walls.append(wall)
         if best is None or wall < best["wall_s"]:
-            best = {"wall_s": wall, "cpu_s": cpu, "stages": diag["stages"],
+            best = {"wall_s": wall, "cpu_s": cpu, "stages": diag["stages"], "digest": disparity_digest(disparity),
                     "cost_device": diag.get("cost_device"),
                     "peak_rss_mib": _status_mib("VmHWM") if reset else None, "rss_before_mib": rss_before,
                     **disparity_metrics(disparity, lf.ground_truth)}
@@ -100,11 +114,13 @@ SINC_RUN = "paper, sinc shift (8-tap Lanczos)"
 
 def run_benchmark(size: int = 380, n_views: int = 9, seed: int = 11, repeat: int = 1,
                   devices: Sequence[str] = ("cpu",), opencv_reference: bool = False,
-                  progress: bool = True) -> dict[str, Any]:
+                  progress: bool = True, fresh: bool = True) -> dict[str, Any]:
     """Plain WTA, the default pipeline per device, its previous default and the sinc shift
-    (and optionally the OpenCV cost path), in one process."""
-    import os
+    (and optionally the OpenCV cost path), in one process; then (``fresh``) the default in a
+    fresh process with and without the malloc tuning."""
+    from depth.estimation.allocator import tune_malloc
 
+    tuning = tune_malloc()
     load_start = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     t0 = time.perf_counter()
     import torch
@@ -131,10 +147,70 @@ def run_benchmark(size: int = 380, n_views: int = 9, seed: int = 11, repeat: int
     for run in runs.values():
         run["x_wta"] = run["wall_s"] / reference["wall_s"]
         run["x_wta_cpu"] = run["cpu_s"] / reference["cpu_s"]
+    fresh_runs: dict[str, dict[str, Any]] = {}
+    for name, value in (FRESH_RUNS if fresh else ()):
+        if progress:
+            print(f"  {name} ...", file=sys.stderr, flush=True)
+        run = fresh_process_run(size, n_views, seed, value)
+        run["x_wta"] = run["wall_s"] / reference["wall_s"]
+        run["x_wta_cpu"] = run["cpu_s"] / reference["cpu_s"]
+        fresh_runs[name] = run
     return {"size_px": size, "n_views": n_views, "seed": seed, "repeat": repeat, "synthesis_s": synth_s,
             "torch_import_s": torch_import_s, "torch": torch.__version__, "torch_threads": torch.get_num_threads(),
             "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
-            "load_average_start": load_start, "cpu_count": os.cpu_count(), "runs": runs}
+            "load_average_start": load_start, "cpu_count": os.cpu_count(), "runs": runs,
+            "malloc_tuning": tuning.applied, "malloc_tuning_reason": tuning.reason, "fresh_runs": fresh_runs}
+
+
+#: Fresh-process runs: (name, value of PALPATE_MALLOC_TUNING in the subprocess).
+FRESH_RUNS = (("fresh process, glibc defaults", "0"), ("fresh process, malloc tuning (palpate depth)", "1"))
+FRESH_TUNED_RUN = FRESH_RUNS[1][0]
+
+
+def disparity_digest(disparity) -> str:
+    """SHA-256 (first 16 hex digits) of a disparity map's bytes: equal digests, equal bits."""
+    import numpy as np
+
+    return hashlib.sha256(np.ascontiguousarray(disparity).tobytes()).hexdigest()[:16]
+
+
+def child_run(size: int, n_views: int, seed: int) -> dict[str, Any]:
+    """The default configuration once in this (fresh) process, after :func:`tune_malloc` (which
+    ``PALPATE_MALLOC_TUNING`` may turn off): wall, CPU, cost stage seconds, minor page faults of
+    the run, the disparity's digest and accuracy."""
+    import resource
+
+    from depth.estimation.allocator import tune_malloc
+
+    tuning = tune_malloc()
+    import torch  # noqa: F401  (imported before the clock starts, as in the parent's runs)
+
+    lf = synthesize_lightfield(SynthConfig(shape=(size, size), n_views=n_views, light="diffuse", seed=seed))
+    faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    start, cpu = time.perf_counter(), time.process_time()
+    disparity, _, diag = estimate(lf, DepthConfig(compute="cpu"), track_memory=False)
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
+    return {"wall_s": wall, "cpu_s": cpu, "cost_s": diag["stages"]["cost"]["time_s"],
+            "cost_cpu_s": diag["stages"]["cost"].get("cpu_s"),
+            "minor_faults": resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults,
+            "malloc_tuning": tuning.applied, "malloc_tuning_reason": tuning.reason,
+            "digest": disparity_digest(disparity), **disparity_metrics(disparity, lf.ground_truth)}
+
+
+def fresh_process_run(size: int, n_views: int, seed: int, tuning: str, timeout_s: float = 900.0) -> dict[str, Any]:
+    """:func:`child_run` in a new Python process with ``PALPATE_MALLOC_TUNING=tuning``."""
+    from depth.estimation.allocator import MALLOC_TUNING_ENV
+
+    root = Path(__file__).resolve().parents[2]
+    env = {**os.environ, MALLOC_TUNING_ENV: tuning,
+           "PYTHONPATH": os.pathsep.join([str(root)] + [p for p in [os.environ.get("PYTHONPATH")] if p])}
+    done = subprocess.run([sys.executable, "-m", "depth.bench.performance", "--child", "--size", str(size),
+                           "--views", str(n_views), "--seed", str(seed)], cwd=root, env=env, capture_output=True,
+                          text=True, timeout=timeout_s)
+    if done.returncode != 0:
+        tail = (done.stderr.strip().splitlines() or ["no output"])[-1]
+        raise RuntimeError(f"the fresh-process run failed (exit {done.returncode}): {tail}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 def targets(result: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
@@ -168,6 +244,13 @@ def targets(result: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
                  + (f"{load[0]:.2f}" if load else "?") + " at the start of the run" + ("" if idle else " (not idle: the seconds are the load's too)"),
                  True if wall < TARGET_WALL_S
                  else (False if idle or default["cpu_s"] / cores > TARGET_WALL_S else None)))  # CPU alone exceeds it
+    fresh = result.get("fresh_runs", {}).get(FRESH_TUNED_RUN)
+    if fresh is not None:
+        rows.append((f"under {TARGET_WALL_S:g} s in a fresh process (what `palpate depth` pays)",
+                     f"{fresh['wall_s']:.2f} s wall, {fresh['cpu_s']:.2f} s CPU ({fresh['x_wta']:.2f}× / "
+                     f"{fresh['x_wta_cpu']:.2f}× the plain WTA's wall / CPU time)",
+                     True if fresh["wall_s"] < TARGET_WALL_S
+                     else (False if idle or fresh["cpu_s"] / cores > TARGET_WALL_S else None)))
     grown = (default["peak_rss_mib"] - default["rss_before_mib"]
              if default.get("peak_rss_mib") and default.get("rss_before_mib") else None)
     rows.append((f"peak memory ≤ {TARGET_MEMORY_MIB:.0f} MiB at Lytro size, estimated before allocation",
@@ -205,6 +288,22 @@ def to_markdown(result: dict[str, Any]) -> str:
     stages = [s for s in STAGES if s in seen]
     text += markdown_table(["run"] + stages, [[name] + [run["stages"].get(s, {}).get("time_s") for s in stages]
                                               for name, run in result["runs"].items()], digits=2)
+    fresh = result.get("fresh_runs") or {}
+    if fresh:
+        in_process = result["runs"].get(DEFAULT_RUN, {}).get("digest")
+        text += ("\nThe default in a fresh process (a subprocess, light field generated there, torch's import not "
+                 "counted): what a user's first `palpate depth` pays. Minor faults: page faults of the run. "
+                 "Same bits: its disparity's SHA-256 against the in-process default run's.\n\n")
+        text += markdown_table(["run", "malloc tuning", "wall (s)", "CPU (s)", "×WTA", "×WTA (CPU)", "cost stage (s)",
+                                "minor faults", "MSE×100", "same bits"],
+                               [[name, "applied" if run["malloc_tuning"] else f"off ({run['malloc_tuning_reason']})",
+                                 run["wall_s"], run["cpu_s"], run["x_wta"], run["x_wta_cpu"], run["cost_s"],
+                                 run["minor_faults"], run["mse_x100"],
+                                 "yes" if run["digest"] == in_process else "no"] for name, run in fresh.items()],
+                               digits=3)
+    text += (f"\nThis process: glibc malloc tuning "
+             + ("applied" if result.get("malloc_tuning") else f"not applied ({result.get('malloc_tuning_reason')})")
+             + " (depth.estimation.allocator; PALPATE_MALLOC_TUNING=0 turns it off).\n")
     rows = targets(result)
     if rows:
         text += "\nIssue 15's targets against this run (the default configuration, run "
@@ -230,11 +329,18 @@ def main(argv: list[str] | None = None) -> int:
                         help="devices of the batched cost stage (cuda skipped without a GPU)")
     parser.add_argument("--opencv-reference", action="store_true",
                         help="also run the plane-by-plane OpenCV cost path (about 10 s more)")
+    parser.add_argument("--no-fresh", action="store_true",
+                        help="skip the two fresh-process runs of the default (with and without the malloc tuning)")
+    parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)  # one fresh-process run, JSON out
     add_report_option(parser, "depth_performance.md")
     args = parser.parse_args(argv)
+    if args.child:
+        print(json.dumps(child_run(args.size, args.views, args.seed)))
+        return 0
     if args.size < 40 or args.views < 3 or args.views % 2 == 0 or args.repeat < 1:
         parser.error("--size must be >= 40, --views odd >= 3, --repeat >= 1")
-    result = run_benchmark(args.size, args.views, args.seed, args.repeat, args.compute, args.opencv_reference)
+    result = run_benchmark(args.size, args.views, args.seed, args.repeat, args.compute, args.opencv_reference,
+                           fresh=not args.no_fresh)
     text = to_markdown(result)
     publish_report(args.report, "Depth performance", text, result,
                           command=command_line("python -m depth.bench.performance", argv))

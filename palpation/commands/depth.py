@@ -89,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     from tqdm import tqdm
 
+    from depth.estimation.allocator import tune_malloc
     from depth.estimation.heightfield import export_mesh, save_heightfield, save_preview_png
     from depth.lightfield.read import read_lightfield
     from depth.estimation.metrics import disparity_metrics
@@ -97,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
     if args.output.suffix.lower() != ".npz":
         raise ValueError(f"--output must end in .npz, got {args.output.name!r}")
     config = _config(args)
+    tune_malloc()  # glibc thresholds for the cost stage's buffers (PALPATE_MALLOC_TUNING=0: off)
     if config.compute == "cuda":  # refuse before the light field is read
         from depth.estimation.cost_batched import resolve_device
 

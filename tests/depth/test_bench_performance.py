@@ -9,7 +9,7 @@ def test_performance_bench_runs_and_reports(tmp_path):
     from depth.bench.performance import main
 
     report = tmp_path / "perf.md"
-    assert main(["--size", "40", "--views", "3", "--compute", "cpu", "--opencv-reference",
+    assert main(["--size", "40", "--views", "3", "--compute", "cpu", "--opencv-reference", "--no-fresh",
                  "--report", str(report)]) == 0
     result = json.loads(report.with_suffix(".json").read_text())
     runs = result["runs"]
@@ -42,3 +42,20 @@ def test_depth_targets_decide_on_an_idle_machine_and_wait_on_a_crowded_one():
     # crowded: the CPU ratio 1.4 leaves the wall ratio undecided; 14 s of CPU on 2 cores cannot be under 5 s
     assert [row[2] for row in targets(result(9.6, 14.0, 8.0))][::2] == [None, False]
     assert [row[2] for row in targets(result(9.6, 8.0, 8.0))][2] is None  # 4 s of CPU per core: undecided
+
+
+def test_fresh_process_run_gives_the_in_process_bits_and_counts_its_faults():
+    import platform
+    import sys
+
+    from depth.bench.performance import disparity_digest, fresh_process_run
+    from depth.pipeline import DepthConfig, estimate
+    from depth.synthetic.lightfield import SynthConfig, synthesize_lightfield
+
+    run = fresh_process_run(40, 3, 5, "1", timeout_s=120)
+    lf = synthesize_lightfield(SynthConfig(shape=(40, 40), n_views=3, light="diffuse", seed=5))
+    disparity, _, _ = estimate(lf, DepthConfig(compute="cpu"), track_memory=False)
+    assert run["digest"] == disparity_digest(disparity)
+    assert run["minor_faults"] > 0 and run["wall_s"] > 0 and run["cost_s"] > 0
+    glibc_linux = sys.platform.startswith("linux") and platform.libc_ver()[0] == "glibc"
+    assert run["malloc_tuning"] is glibc_linux

@@ -1,0 +1,82 @@
+"""glibc malloc tuning for the cost stage's allocation pattern (opt-out, Linux/glibc only).
+
+The batched cost stage (:mod:`depth.estimation.cost_batched`) allocates and frees multi-MiB
+tensors for every (view, label) pair: spectra, shifted planes, the phase ramps (torch's CPU
+allocator hands them straight to ``malloc``).  With glibc's defaults a block above the dynamic
+mmap threshold is an ``mmap`` of its own, returned to the system on ``free``, and the freed top
+of the heap is trimmed back at 128 KiB: every pair page-faults its memory back in.  Measured on
+the Lytro-sized cost stage (81 views of 380², 25 labels, 2 threads, fresh process): 6.1 s and
+1.47 M minor page faults for the first call, 4.9 s and 51 k faults for a second call in the same
+process (glibc has raised its dynamic threshold by then); single-threaded 11.9 s / 4.7 M faults
+against 6.9 s.  Raising the mmap threshold to 32 MiB (the upper limit of glibc's dynamic threshold on 64-bit,
+``DEFAULT_MMAP_THRESHOLD_MAX``) and the trim
+threshold to 1 GiB with ``mallopt`` at start-up makes the first call as fast as the second.
+
+This is a process-wide setting, so no library module applies it on import: the ``palpate``
+commands that run the depth pipeline (``palpate depth``, ``palpate bench-depth``) and the depth
+benchmarks call :func:`tune_malloc` once at start-up.  Set the environment variable
+``PALPATE_MALLOC_TUNING=0`` to leave glibc's defaults alone.  The price: freed memory below
+1 GiB stays in the process (its resident size does not shrink after a run) until it exits.
+Elsewhere than Linux with glibc (macOS, Windows, musl) it does nothing.  The tuning changes
+where memory comes from, never a computed value.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+from dataclasses import dataclass
+
+__all__ = ["MALLOC_TUNING_ENV", "MMAP_THRESHOLD_BYTES", "TRIM_THRESHOLD_BYTES", "MallocTuning", "tune_malloc",
+           "tuning_wanted"]
+
+#: Environment variable: ``0`` / ``off`` / ``no`` / ``false`` turns the tuning off.
+MALLOC_TUNING_ENV = "PALPATE_MALLOC_TUNING"
+#: Blocks below this come from the heap instead of an mmap of their own (glibc's dynamic limit on 64-bit).
+MMAP_THRESHOLD_BYTES = 32 * 2**20
+#: Free memory at the top of the heap kept, not returned to the system, up to this size.
+TRIM_THRESHOLD_BYTES = 2**30
+# mallopt parameter numbers (glibc's malloc.h)
+_M_TRIM_THRESHOLD = -1
+_M_MMAP_THRESHOLD = -3
+_OFF = ("0", "off", "no", "false")
+
+
+@dataclass(frozen=True)
+class MallocTuning:
+    """What :func:`tune_malloc` did: ``applied``, and ``reason`` when it did not."""
+
+    applied: bool
+    reason: str = ""
+
+
+def tuning_wanted(environ: dict[str, str] | None = None) -> bool:
+    """False when :data:`MALLOC_TUNING_ENV` says ``0``, ``off``, ``no`` or ``false`` (any case)."""
+    value = (os.environ if environ is None else environ).get(MALLOC_TUNING_ENV, "")
+    return value.strip().lower() not in _OFF
+
+
+def tune_malloc(mmap_threshold_bytes: int = MMAP_THRESHOLD_BYTES, trim_threshold_bytes: int = TRIM_THRESHOLD_BYTES,
+                environ: dict[str, str] | None = None) -> MallocTuning:
+    """Set glibc's mmap and trim thresholds (bytes) with ``mallopt`` for this process.
+
+    A no-op returning ``applied=False`` (with the reason) when :data:`MALLOC_TUNING_ENV` turns it
+    off, off Linux, with another C library than glibc, or when ``mallopt`` refuses a value.
+    Call it once at start-up, before the heavy work (see the module docstring)."""
+    if not tuning_wanted(environ):
+        return MallocTuning(False, f"{MALLOC_TUNING_ENV} turns it off")
+    if not sys.platform.startswith("linux"):
+        return MallocTuning(False, f"not Linux ({sys.platform})")
+    libc_name = platform.libc_ver()[0]
+    if libc_name != "glibc":
+        return MallocTuning(False, f"not glibc ({libc_name or 'unknown C library'})")
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        ok = (libc.mallopt(_M_MMAP_THRESHOLD, int(mmap_threshold_bytes)) == 1
+              and libc.mallopt(_M_TRIM_THRESHOLD, int(trim_threshold_bytes)) == 1)
+    except (OSError, AttributeError) as exc:
+        return MallocTuning(False, f"mallopt unavailable ({exc})")
+    return MallocTuning(True) if ok else MallocTuning(False, "mallopt refused a threshold")

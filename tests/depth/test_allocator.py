@@ -1,0 +1,48 @@
+"""depth.estimation.allocator: the glibc malloc tuning is opt-out, a no-op elsewhere, and says why."""
+
+from __future__ import annotations
+
+import platform
+import sys
+
+import pytest
+
+from depth.estimation.allocator import MALLOC_TUNING_ENV, tune_malloc, tuning_wanted
+
+GLIBC_LINUX = sys.platform.startswith("linux") and platform.libc_ver()[0] == "glibc"
+
+
+@pytest.mark.parametrize("value", ["0", "off", "No", " FALSE "])
+def test_the_environment_variable_turns_it_off(value):
+    env = {MALLOC_TUNING_ENV: value}
+    assert not tuning_wanted(env)
+    done = tune_malloc(environ=env)
+    assert not done.applied and MALLOC_TUNING_ENV in done.reason
+
+
+@pytest.mark.parametrize("value", ["", "1", "on"])
+def test_it_is_on_unless_turned_off(value):
+    assert tuning_wanted({MALLOC_TUNING_ENV: value}) and tuning_wanted({})
+
+
+def test_applied_on_glibc_linux_and_a_no_op_elsewhere():
+    done = tune_malloc(environ={})
+    assert done.applied is GLIBC_LINUX
+    if not GLIBC_LINUX:
+        assert done.reason
+
+
+@pytest.mark.skipif(not GLIBC_LINUX, reason="mallopt is glibc's")
+@pytest.mark.parametrize("libc, why", [(type("Refusing", (), {"mallopt": staticmethod(lambda p, v: 0)}), "refused"),
+                                       (None, "unavailable")])
+def test_a_refusing_or_missing_mallopt_is_reported_not_raised(monkeypatch, libc, why):
+    import ctypes
+
+    def cdll(name):
+        if libc is None:
+            raise OSError(f"{name}: cannot open shared object file")
+        return libc()
+
+    monkeypatch.setattr(ctypes, "CDLL", cdll)
+    done = tune_malloc(environ={})
+    assert not done.applied and why in done.reason

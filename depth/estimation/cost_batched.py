@@ -289,15 +289,22 @@ class _Context:
             maps.append(fixed * np.float32(vw) if vw != 1.0 else fixed)
         return self._tensor(np.stack(maps))[:, None]
 
-    def shifted(self, spectra, du, dv, labels: slice):
+    def shifted(self, spectra, du, dv, labels: slice, buf: "_PairBuffers | None" = None):
         """Shifted planes (B, Lb, C, H, W) of the block for the labels: Eq. 5 with
-        ``Δl = d (s_c - s)``, i.e. view s sampled at ``l - d (du, dv)``."""
+        ``Δl = d (s_c - s)``, i.e. view s sampled at ``l - d (du, dv)``.  ``buf``: the reused
+        phase ramp and shifted spectra of a block of one pair (the same products, the same bits)."""
         torch = self.torch
         disp = self.disparities[labels]
         dy = -disp[None, :] * du[:, None]  # (B, Lb)
         dx = -disp[None, :] * dv[:, None]
         ey = torch.exp(self.ky * dy[..., None].to(torch.complex64))  # (B, Lb, hp)
         ex = torch.exp(self.kx * dx[..., None].to(torch.complex64))  # (B, Lb, wr)
+        if buf is not None:
+            phase = torch.mul(ey[..., :, None], ex[..., None, :], out=buf.phase)
+            product = torch.mul(spectra[:, None], phase[:, :, None], out=buf.product)
+            # irfft2 into a reused ``out=`` was slower (3.7 against 3.1 ms per pair with the malloc
+            # tuning, 5.8 against 4.0 without): its output stays a fresh tensor
+            return torch.fft.irfft2(product, s=self.padded)[..., self.crop[0], self.crop[1]]
         phase = ey[..., :, None] * ex[..., None, :]  # (B, Lb, hp, wr)
         product = spectra[:, None] * phase[:, :, None]  # (B, Lb, C, hp, wr)
         del phase
@@ -375,11 +382,16 @@ class _Context:
 
 class _PairBuffers:
     """One CPU worker's scratch planes for blocks of one (view, label) pair, reused for every
-    pair: the differences ``[R, G, B, (3 V), 3 grey]`` against the centre, the x and y gradient
-    terms of ``[(3 V), 3 grey]``, C_μ1 and the weight."""
+    pair: the phase ramp and the shifted spectra (phase shift), the
+    differences ``[R, G, B, (3 V), 3 grey]`` against the centre, the x and y gradient terms of
+    ``[(3 V), 3 grey]``, C_μ1 and the weight."""
 
     def __init__(self, torch, ctx: "_Context") -> None:
         h, w, f32 = ctx.h, ctx.w, torch.float32
+        if not ctx.separable:
+            hp, wp = ctx.padded
+            self.phase = torch.empty((1, 1, hp, wp // 2 + 1), dtype=torch.complex64)
+            self.product = torch.empty((1, 1, ctx.channels, hp, wp // 2 + 1), dtype=torch.complex64)
         n_diff = ctx.n_colour + 1
         self.diff = torch.empty((1, 1, n_diff, h, w), dtype=f32)
         self.gx = torch.empty((1, 1, n_diff - 3, h, w), dtype=f32)
@@ -426,7 +438,7 @@ def _accumulate_block(ctx: _Context, block: list[tuple[int, int]], half: int, n_
     for k0 in range(0, n_labels, labels_per_block):
         labels = slice(k0, min(k0 + labels_per_block, n_labels))
         planes = (ctx.shifted_separable(prepared, block, labels) if ctx.separable
-                  else ctx.shifted(prepared, du, dv, labels))
+                  else ctx.shifted(prepared, du, dv, labels, buffers))
         cost1, cost2, weight = ctx.pair_costs(planes, lam, fixed, buffers)
         del planes
         acc.add(half, labels, cost1, cost2, weight)

@@ -57,8 +57,8 @@ def test_blocks_threads_and_window_do_not_change_the_result(rng):
 @pytest.mark.parametrize("mu2,gradient_norm,weighted", [(True, "squared", True), (True, "squared", False),
                                                       (False, "absolute", False)])
 def test_one_pair_blocks_give_the_bits_of_one_view_blocks(rng, mu2, gradient_norm, weighted):
-    """The CPU's one-pair blocks (reused scratch planes, the spectrum product without broadcast
-    axes) compute what a block of all labels of a view does, bit for bit (the axis views'
+    """The CPU's one-pair blocks (reused scratch planes, the phase ramp and spectrum product into
+    reused buffers) compute what a block of all labels of a view does, bit for bit (the axis views'
     skipped gradient direction, which both take, is checked against the OpenCV reference and
     against blocks of several views above)."""
     views, values, validity = _views(rng, n=3, size=24)  # 4 of the 8 views lie on an axis (λ 0 or 1)

@@ -177,7 +177,8 @@ def disparity_digest(disparity) -> str:
 def child_run(size: int, n_views: int, seed: int) -> dict[str, Any]:
     """The default configuration once in this (fresh) process, after :func:`tune_malloc` (which
     ``PALPATE_MALLOC_TUNING`` may turn off): wall, CPU, cost stage seconds, minor page faults of
-    the run, the disparity's digest and accuracy."""
+    the run, the peak resident memory of the whole process (Linux ``VmHWM``), the disparity's
+    digest and accuracy."""
     import resource
 
     from depth.estimation.allocator import tune_malloc
@@ -194,7 +195,7 @@ def child_run(size: int, n_views: int, seed: int) -> dict[str, Any]:
             "cost_cpu_s": diag["stages"]["cost"].get("cpu_s"),
             "minor_faults": resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults,
             "malloc_tuning": tuning.applied, "malloc_tuning_reason": tuning.reason,
-            "digest": disparity_digest(disparity), **disparity_metrics(disparity, lf.ground_truth)}
+            "peak_rss_mib": _status_mib("VmHWM"), "digest": disparity_digest(disparity), **disparity_metrics(disparity, lf.ground_truth)}
 
 
 def fresh_process_run(size: int, n_views: int, seed: int, tuning: str, timeout_s: float = 900.0) -> dict[str, Any]:
@@ -253,11 +254,13 @@ def targets(result: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
                      else (False if idle or fresh["cpu_s"] / cores > TARGET_WALL_S else None)))
     grown = (default["peak_rss_mib"] - default["rss_before_mib"]
              if default.get("peak_rss_mib") and default.get("rss_before_mib") else None)
+    fresh_peak = fresh.get("peak_rss_mib") if fresh is not None else None
     rows.append((f"peak memory ≤ {TARGET_MEMORY_MIB:.0f} MiB at Lytro size, estimated before allocation",
                  f"estimated {default['estimated_peak_mib']:.0f} MiB; peak RSS of the whole process "
-                 f"{default['peak_rss_mib']:.0f} MiB" + (f" ({grown:.0f} MiB above its start)" if grown else ""),
+                 f"{default['peak_rss_mib']:.0f} MiB" + (f" ({grown:.0f} MiB above its start)" if grown else "")
+                 + (f"; of the fresh, tuned process {fresh_peak:.0f} MiB" if fresh_peak else ""),
                  default["estimated_peak_mib"] <= TARGET_MEMORY_MIB
-                 and (default["peak_rss_mib"] or 0) <= TARGET_MEMORY_MIB))
+                 and (default["peak_rss_mib"] or 0) <= TARGET_MEMORY_MIB and (fresh_peak or 0) <= TARGET_MEMORY_MIB))
     return rows
 
 
@@ -292,13 +295,15 @@ def to_markdown(result: dict[str, Any]) -> str:
     if fresh:
         in_process = result["runs"].get(DEFAULT_RUN, {}).get("digest")
         text += ("\nThe default in a fresh process (a subprocess, light field generated there, torch's import not "
-                 "counted): what a user's first `palpate depth` pays. Minor faults: page faults of the run. "
+                 "counted): what a user's first `palpate depth` pays. Minor faults: page faults of the run; peak RSS: "
+                 "the whole subprocess's (with the tuning, the in-process runs' peaks above also hold what glibc "
+                 "kept from the runs before them). "
                  "Same bits: its disparity's SHA-256 against the in-process default run's.\n\n")
         text += markdown_table(["run", "malloc tuning", "wall (s)", "CPU (s)", "×WTA", "×WTA (CPU)", "cost stage (s)",
-                                "minor faults", "MSE×100", "same bits"],
+                                "minor faults", "peak RSS (MiB)", "MSE×100", "same bits"],
                                [[name, "applied" if run["malloc_tuning"] else f"off ({run['malloc_tuning_reason']})",
                                  run["wall_s"], run["cpu_s"], run["x_wta"], run["x_wta_cpu"], run["cost_s"],
-                                 run["minor_faults"], run["mse_x100"],
+                                 run["minor_faults"], run.get("peak_rss_mib"), run["mse_x100"],
                                  "yes" if run["digest"] == in_process else "no"] for name, run in fresh.items()],
                                digits=3)
     text += (f"\nThis process: glibc malloc tuning "

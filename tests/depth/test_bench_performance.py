@@ -57,5 +57,6 @@ def test_fresh_process_run_gives_the_in_process_bits_and_counts_its_faults():
     disparity, _, _ = estimate(lf, DepthConfig(compute="cpu"), track_memory=False)
     assert run["digest"] == disparity_digest(disparity)
     assert run["minor_faults"] > 0 and run["wall_s"] > 0 and run["cost_s"] > 0
+    assert run["peak_rss_mib"] is None or run["peak_rss_mib"] > 0
     glibc_linux = sys.platform.startswith("linux") and platform.libc_ver()[0] == "glibc"
     assert run["malloc_tuning"] is glibc_linux

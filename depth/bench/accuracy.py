@@ -236,7 +236,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the benchmark, print the Markdown, write ``depth_bench.md`` and ``depth_bench.json``."""
     from depth.estimation.allocator import tune_malloc
 
-    tune_malloc()  # as `palpate depth` does (PALPATE_MALLOC_TUNING=0: off)
+    tune_malloc()  # as `palpate depth` does (only with PALPATE_MALLOC_TUNING=1)
     command = getattr(args, "command_line", None) or command_line("python -m depth.bench.accuracy", None)
     if args.cases or args.lighting:
         from depth.bench import robust

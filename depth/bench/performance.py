@@ -24,13 +24,13 @@ default: Lytro size) it times, each ``--repeat`` times (best wall time kept), in
   (``cost_backend="opencv"``, the reference implementation of the batched one);
 * **fresh process** (unless ``--no-fresh``): the default once in a new Python process (a
   subprocess of this one, the light field generated there, torch's import not counted), with
-  glibc's malloc defaults (``PALPATE_MALLOC_TUNING=0``) and with the tuning that ``palpate depth``
-  applies (:mod:`depth.estimation.allocator`), with its minor page faults: what a user's first
+  glibc's malloc defaults (what ``palpate depth`` runs with) and with the opt-in tuning
+  (``PALPATE_MALLOC_TUNING=1``, :mod:`depth.estimation.allocator`), with its minor page faults: what a user's first
   run pays, which the runs above hide (they follow the plain WTA in one process).  A hash of each
   disparity map shows that the tuning changes no bit.
 
-The benchmark process itself applies the malloc tuning first, as ``palpate depth`` does
-(``PALPATE_MALLOC_TUNING=0`` turns it off; the report says which).
+The benchmark process itself calls the malloc tuning first, as ``palpate depth`` does (applied only
+with ``PALPATE_MALLOC_TUNING=1``; the report says which).
 
 Each run reports wall and CPU seconds per stage, the peak resident memory of the process
 during the run (Linux ``VmHWM``, reset before each run), the memory the pipeline estimated
@@ -163,8 +163,9 @@ def run_benchmark(size: int = 380, n_views: int = 9, seed: int = 11, repeat: int
 
 
 #: Fresh-process runs: (name, value of PALPATE_MALLOC_TUNING in the subprocess).
-FRESH_RUNS = (("fresh process, glibc defaults", "0"), ("fresh process, malloc tuning (palpate depth)", "1"))
-FRESH_TUNED_RUN = FRESH_RUNS[1][0]
+FRESH_RUNS = (("fresh process, glibc defaults (palpate depth)", "0"), ("fresh process, malloc tuning (opt-in)", "1"))
+#: The fresh-process run that is what ``palpate depth`` does by default.
+FRESH_DEFAULT_RUN = FRESH_RUNS[0][0]
 
 
 def disparity_digest(disparity) -> str:
@@ -245,7 +246,7 @@ def targets(result: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
                  + (f"{load[0]:.2f}" if load else "?") + " at the start of the run" + ("" if idle else " (not idle: the seconds are the load's too)"),
                  True if wall < TARGET_WALL_S
                  else (False if idle or default["cpu_s"] / cores > TARGET_WALL_S else None)))  # CPU alone exceeds it
-    fresh = result.get("fresh_runs", {}).get(FRESH_TUNED_RUN)
+    fresh = result.get("fresh_runs", {}).get(FRESH_DEFAULT_RUN)
     if fresh is not None:
         rows.append((f"under {TARGET_WALL_S:g} s in a fresh process (what `palpate depth` pays)",
                      f"{fresh['wall_s']:.2f} s wall, {fresh['cpu_s']:.2f} s CPU ({fresh['x_wta']:.2f}× / "
@@ -258,7 +259,7 @@ def targets(result: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
     rows.append((f"peak memory ≤ {TARGET_MEMORY_MIB:.0f} MiB at Lytro size, estimated before allocation",
                  f"estimated {default['estimated_peak_mib']:.0f} MiB; peak RSS of the whole process "
                  f"{default['peak_rss_mib']:.0f} MiB" + (f" ({grown:.0f} MiB above its start)" if grown else "")
-                 + (f"; of the fresh, tuned process {fresh_peak:.0f} MiB" if fresh_peak else ""),
+                 + (f"; of the fresh process {fresh_peak:.0f} MiB" if fresh_peak else ""),
                  default["estimated_peak_mib"] <= TARGET_MEMORY_MIB
                  and (default["peak_rss_mib"] or 0) <= TARGET_MEMORY_MIB and (fresh_peak or 0) <= TARGET_MEMORY_MIB))
     return rows
@@ -308,7 +309,7 @@ def to_markdown(result: dict[str, Any]) -> str:
                                digits=3)
     text += (f"\nThis process: glibc malloc tuning "
              + ("applied" if result.get("malloc_tuning") else f"not applied ({result.get('malloc_tuning_reason')})")
-             + " (depth.estimation.allocator; PALPATE_MALLOC_TUNING=0 turns it off).\n")
+             + " (depth.estimation.allocator; opt-in: PALPATE_MALLOC_TUNING=1).\n")
     rows = targets(result)
     if rows:
         text += "\nIssue 15's targets against this run (the default configuration, run "

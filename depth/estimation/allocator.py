@@ -1,4 +1,4 @@
-"""glibc malloc tuning for the cost stage's allocation pattern (opt-out, Linux/glibc only).
+"""glibc malloc tuning for the cost stage's allocation pattern (opt-in, Linux/glibc only).
 
 The batched cost stage (:mod:`depth.estimation.cost_batched`) allocates and frees multi-MiB
 tensors for every (view, label) pair: spectra, shifted planes, the phase ramps (torch's CPU
@@ -12,10 +12,18 @@ against 6.9 s.  Raising the mmap threshold to 32 MiB (the upper limit of glibc's
 ``DEFAULT_MMAP_THRESHOLD_MAX``) and the trim
 threshold to 1 GiB with ``mallopt`` at start-up makes the first call as fast as the second.
 
+In the whole pipeline it does not pay (``depth.bench.performance``'s fresh-process runs): the
+coarse sweep and the flat-field free large blocks before the cost stage, which raises glibc's own
+thresholds already, so a fresh ``palpate depth`` took the same CPU time with and without it
+(9.7 against 10.6 s, 11.0-11.7 against 11.0-11.2 s in interleaved runs on a loaded machine), while
+its peak resident memory rose by 70-80 MiB (one configuration of the bench went over 1 GiB).  So it
+is **off by default**: ``PALPATE_MALLOC_TUNING=1`` turns it on, for a process that runs the cost
+stage first, e.g. a service calling :func:`depth.estimation.cost_batched.build_cost_volumes_batched`.
+
 This is a process-wide setting, so no library module applies it on import: the ``palpate``
 commands that run the depth pipeline (``palpate depth``, ``palpate bench-depth``) and the depth
-benchmarks call :func:`tune_malloc` once at start-up.  Set the environment variable
-``PALPATE_MALLOC_TUNING=0`` to leave glibc's defaults alone.  The price: freed memory below
+benchmarks call :func:`tune_malloc` once at start-up, which applies it only when the environment
+variable ``PALPATE_MALLOC_TUNING`` is ``1``, ``on``, ``yes`` or ``true``.  The price: freed memory below
 1 GiB stays in the process (its resident size does not shrink after a run) until it exits.
 Elsewhere than Linux with glibc (macOS, Windows, musl) it does nothing.  The tuning changes
 where memory comes from, never a computed value.
@@ -31,7 +39,7 @@ from dataclasses import dataclass
 __all__ = ["MALLOC_TUNING_ENV", "MMAP_THRESHOLD_BYTES", "TRIM_THRESHOLD_BYTES", "MallocTuning", "tune_malloc",
            "tuning_wanted"]
 
-#: Environment variable: ``0`` / ``off`` / ``no`` / ``false`` turns the tuning off.
+#: Environment variable: ``1`` / ``on`` / ``yes`` / ``true`` turns the tuning on (off by default).
 MALLOC_TUNING_ENV = "PALPATE_MALLOC_TUNING"
 #: Blocks below this come from the heap instead of an mmap of their own (glibc's dynamic limit on 64-bit).
 MMAP_THRESHOLD_BYTES = 32 * 2**20
@@ -40,7 +48,7 @@ TRIM_THRESHOLD_BYTES = 2**30
 # mallopt parameter numbers (glibc's malloc.h)
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_THRESHOLD = -3
-_OFF = ("0", "off", "no", "false")
+_ON = ("1", "on", "yes", "true")
 
 
 @dataclass(frozen=True)
@@ -52,20 +60,20 @@ class MallocTuning:
 
 
 def tuning_wanted(environ: dict[str, str] | None = None) -> bool:
-    """False when :data:`MALLOC_TUNING_ENV` says ``0``, ``off``, ``no`` or ``false`` (any case)."""
+    """True when :data:`MALLOC_TUNING_ENV` says ``1``, ``on``, ``yes`` or ``true`` (any case)."""
     value = (os.environ if environ is None else environ).get(MALLOC_TUNING_ENV, "")
-    return value.strip().lower() not in _OFF
+    return value.strip().lower() in _ON
 
 
 def tune_malloc(mmap_threshold_bytes: int = MMAP_THRESHOLD_BYTES, trim_threshold_bytes: int = TRIM_THRESHOLD_BYTES,
                 environ: dict[str, str] | None = None) -> MallocTuning:
     """Set glibc's mmap and trim thresholds (bytes) with ``mallopt`` for this process.
 
-    A no-op returning ``applied=False`` (with the reason) when :data:`MALLOC_TUNING_ENV` turns it
-    off, off Linux, with another C library than glibc, or when ``mallopt`` refuses a value.
+    A no-op returning ``applied=False`` (with the reason) unless :data:`MALLOC_TUNING_ENV` turns it
+    on, off Linux, with another C library than glibc, or when ``mallopt`` refuses a value.
     Call it once at start-up, before the heavy work (see the module docstring)."""
     if not tuning_wanted(environ):
-        return MallocTuning(False, f"{MALLOC_TUNING_ENV} turns it off")
+        return MallocTuning(False, f"off unless {MALLOC_TUNING_ENV}=1")
     if not sys.platform.startswith("linux"):
         return MallocTuning(False, f"not Linux ({sys.platform})")
     libc_name = platform.libc_ver()[0]

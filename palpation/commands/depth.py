@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
     if args.output.suffix.lower() != ".npz":
         raise ValueError(f"--output must end in .npz, got {args.output.name!r}")
     config = _config(args)
-    tune_malloc()  # glibc thresholds for the cost stage's buffers (PALPATE_MALLOC_TUNING=0: off)
+    tune_malloc()  # glibc thresholds for the cost stage's buffers (opt-in: PALPATE_MALLOC_TUNING=1)
     if config.compute == "cuda":  # refuse before the light field is read
         from depth.estimation.cost_batched import resolve_device
 

@@ -1,4 +1,4 @@
-"""depth.estimation.allocator: the glibc malloc tuning is opt-out, a no-op elsewhere, and says why."""
+"""depth.estimation.allocator: the glibc malloc tuning is opt-in, a no-op elsewhere, and says why."""
 
 from __future__ import annotations
 
@@ -12,21 +12,21 @@ from depth.estimation.allocator import MALLOC_TUNING_ENV, tune_malloc, tuning_wa
 GLIBC_LINUX = sys.platform.startswith("linux") and platform.libc_ver()[0] == "glibc"
 
 
-@pytest.mark.parametrize("value", ["0", "off", "No", " FALSE "])
-def test_the_environment_variable_turns_it_off(value):
+@pytest.mark.parametrize("value", ["", "0", "off", "No", " FALSE ", "maybe"])
+def test_it_is_off_unless_the_environment_variable_turns_it_on(value):
     env = {MALLOC_TUNING_ENV: value}
-    assert not tuning_wanted(env)
+    assert not tuning_wanted(env) and not tuning_wanted({})
     done = tune_malloc(environ=env)
     assert not done.applied and MALLOC_TUNING_ENV in done.reason
 
 
-@pytest.mark.parametrize("value", ["", "1", "on"])
-def test_it_is_on_unless_turned_off(value):
-    assert tuning_wanted({MALLOC_TUNING_ENV: value}) and tuning_wanted({})
+@pytest.mark.parametrize("value", ["1", "on", " TRUE ", "yes"])
+def test_the_environment_variable_turns_it_on(value):
+    assert tuning_wanted({MALLOC_TUNING_ENV: value})
 
 
 def test_applied_on_glibc_linux_and_a_no_op_elsewhere():
-    done = tune_malloc(environ={})
+    done = tune_malloc(environ={MALLOC_TUNING_ENV: "1"})
     assert done.applied is GLIBC_LINUX
     if not GLIBC_LINUX:
         assert done.reason
@@ -44,5 +44,5 @@ def test_a_refusing_or_missing_mallopt_is_reported_not_raised(monkeypatch, libc,
         return libc()
 
     monkeypatch.setattr(ctypes, "CDLL", cdll)
-    done = tune_malloc(environ={})
+    done = tune_malloc(environ={MALLOC_TUNING_ENV: "1"})
     assert not done.applied and why in done.reason

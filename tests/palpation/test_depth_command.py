@@ -101,7 +101,7 @@ def test_depth_command_takes_the_guide_image_option(small_lightfield, tmp_path, 
     assert "guide" in capsys.readouterr().err
 
 
-def test_depth_command_tunes_malloc_before_the_pipeline_and_respects_the_opt_out(small_lightfield, tmp_path,
+def test_depth_command_tunes_malloc_before_the_pipeline_only_when_asked(small_lightfield, tmp_path,
                                                                                 monkeypatch):
     import depth.estimation.allocator as allocator
     import depth.pipeline as pipeline
@@ -110,7 +110,7 @@ def test_depth_command_tunes_malloc_before_the_pipeline_and_respects_the_opt_out
     real_tune, real_estimate = allocator.tune_malloc, pipeline.estimate
     monkeypatch.setattr(allocator, "tune_malloc", lambda *a, **k: calls.append(real_tune(*a, **k)) or calls[-1])
     monkeypatch.setattr(pipeline, "estimate", lambda *a, **k: (calls.append("estimate"), real_estimate(*a, **k))[1])
-    monkeypatch.setenv(allocator.MALLOC_TUNING_ENV, "0")
+    monkeypatch.delenv(allocator.MALLOC_TUNING_ENV, raising=False)
     args = ["depth", str(small_lightfield), "-o", str(tmp_path / "hf.npz"), "--no-preview", "--quiet",
             "--disparity-range", "-1", "1", "--labels", "5", "--view-radius", "1"]
     assert main(args) == 0

@@ -141,21 +141,21 @@ def _markdown(result: dict[str, Any]) -> str:
         lines.append(f"Today's map here: {lytro['runs']['today']['time_s']:.1f} s ({lytro['runs']['today']['cpu_s']:.1f} s "
                      "of CPU, all threads; wall times are the loaded machine's).")
         if "new_vs_round1" in lytro:
-            lines.append(_agreement("New default against the round-1 default (both with the swept range)",
+            lines.append(_agreement_sentence("New default against the round-1 default (both with the swept range)",
                                     lytro["new_vs_round1"]) + ".")
         if "shadow_fill_vs_off" in lytro:
             low = lytro["runs"]["new default, swept range"].get("shadow_low_share", 0.0)
-            lines.append(_agreement("New default with the shadow fill against the same without it",
+            lines.append(_agreement_sentence("New default with the shadow fill against the same without it",
                                     lytro["shadow_fill_vs_off"], identical=True)
                          + f"; shadow mask: {low:.4f} of the pixels below weight 0.5.")
         if "today_vs_main_output" in lytro:
-            lines.append(_agreement("Today's configuration in this code against the map main's code wrote",
+            lines.append(_agreement_sentence("Today's configuration in this code against the map main's code wrote",
                                     lytro["today_vs_main_output"], p95=False, identical=True) + ".")
         lines.append("")
     return "\n".join(lines)
 
 
-def _agreement(label: str, a: dict, p95: bool = True, identical: bool = False) -> str:
+def _agreement_sentence(label: str, a: dict, p95: bool = True, identical: bool = False) -> str:
     """One sentence of two maps' agreement (Spearman ρ, median and 95th-percentile |Δd| in px)."""
     parts = [f"Spearman {a['spearman']:.4f}", f"median |Δd| {a['median_abs_diff_px']:.2e} px"]
     if p95:

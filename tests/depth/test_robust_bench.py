@@ -68,3 +68,15 @@ def test_z_std_covers_about_two_thirds_of_the_errors_on_a_small_case():
     within = np.mean(np.abs(disparity - lf.ground_truth)[inner] <= sigma_px[inner])
     assert 0.5 < within < 0.85  # calibrated for 0.683 on the tuned scenes; the report has 0.71 here
     assert hf.z_std_m.dtype == np.float32 and (hf.z_std_m > 0).all()
+
+
+def test_lytro_agreement_helpers_are_distinct():
+    """The map agreement (numbers) and the report's sentence about it are two helpers: one shadowed
+    the other, so the Lytro check failed on its first agreement."""
+    from depth.bench.photometric import _agreement, _agreement_sentence
+
+    rng = np.random.default_rng(0)
+    a = rng.random((40, 40))
+    same = _agreement(a, a.copy(), border=5)
+    assert same["spearman"] == pytest.approx(1.0) and same["median_abs_diff_px"] == 0.0 and same["identical"]
+    assert _agreement_sentence("A against B", same).startswith("A against B")

@@ -121,10 +121,11 @@ class DepthConfig:
     # photometric invariance across views (ours, depth.estimation.photometric)
     photometric: str = "poly"  # flat-field mode; "none" = the published costs as they are
     photometric_sigma_px: float = 8.0  # low-pass of the gain fields
-    # ours, measured (assets/docs/depth.md, section 2): a quartic log-gain field, fitted twice (the second
-    # pass on the first's output removes the low-pass ratio's bias where a moving falloff curves)
-    photometric_poly_degree: int = 4  # total degree of the "poly" mode's log-gain polynomial (2: quadratic)
-    photometric_passes: int = 2  # the flat-field repeated on its own output (1: once)
+    # ours, measured (assets/docs/depth.md, section 2): a quartic fitted twice (4, 2) takes vignetted views
+    # from 1.20x / 1.43x to 1.08x / 1.21x the equal case, but the lenslet case and the lighting ratios do
+    # not gain and the stage costs 2.4x its time, so the quadratic once stays the default
+    photometric_poly_degree: int = 2  # total degree of the "poly" mode's log-gain polynomial
+    photometric_passes: int = 1  # the flat-field repeated on its own output (2: the second pass on the first's output)
     sample_weights: bool = False  # saturated / black samples excluded per pixel and view (measured: off)
     specular_weights: bool = True  # and view-dependent highlights down-weighted
     exclude_bad_views: bool = True  # unusable views left out with a DepthWarning

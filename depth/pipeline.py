@@ -7,9 +7,9 @@ normalise      illumination seam, ``depth.illumination.normalise.normalise_light
 coarse         gain-invariant coarse sweep: label range (when nothing gives one) and a smooth map
 photometric    flat-fielding of every view against the centre (parallax-aware), noise σ -> τ1/τ2,
                per-sample weights (saturated, black, specular), bad views left out with a warning
-guide          the guide image of the cost-slice filter and the texture mask: ``config.guide`` applied
-               to the input's centre view (default ``"cgan"``, the paper's CGAN output; None: the
-               matched centre view)
+guide          optional: the guide image of the cost-slice filter and the texture mask, ``config.guide``
+               (e.g. ``"cgan"``, the paper's CGAN output) applied to the input's centre view
+               (default None: the matched centre view)
 value          HSV V channel of every view, bilateral-filtered (input of Eq. 9)
 cost           C_μ1 (Eq. 6) and C_μ2 (Eq. 9) with the phase shift of Eq. 5, then C_μ (Eq. 11)
 zncc           a ZNCC term mixed into C_μ (``zncc_weight``; ``depth.estimation.zncc``)
@@ -103,10 +103,10 @@ class DepthConfig:
     # guide image of the cost-slice filter and the texture mask (Sec. 3.2: the paper's CGAN output);
     # None: the centre view that is matched (after ``normalise``); else a normalise method applied
     # to the input's centre view, so each use of a normaliser can be measured on its own (issue 11).
-    # Ours, measured (reports/bench_normalise*.md): the CGAN guide is within 2 % of no guide under
-    # diffuse light and better under grazing and flash light on all three renderers, so it is the
-    # default; the CGAN-normalised views for matching are not (worse under the held-out flash)
-    guide: str | None = "cgan"
+    # Ours, measured: "cgan" is better under grazing light (0.91x / 0.94x) but worse under diffuse light
+    # (1.04x / 1.07x) and the tuned flash (1.02x) on issue 10's paired-lighting benchmark (three seeds
+    # per set, reports/depth_guide/), so the matched centre view stays the default
+    guide: str | None = None
     guide_options: dict[str, Any] = field(default_factory=dict)
     auto_exposure: bool = True  # ours: stretch dark data (e.g. 12-bit in uint16) to [0, 1]
     # labels (None: metadata disp_min/disp_max, else a coarse sweep of the data, else DEFAULT_DISPARITY_RANGE)
@@ -308,6 +308,8 @@ class DepthConfig:
                                  f"got {value!r}")
             if integral and float(value) != int(value):
                 raise DepthError(f"DepthConfig.{spec.name} must be an integer, got {value!r}")
+            if integral and not isinstance(value, int):  # 2.0 -> 2: counts reach range() and array shapes
+                object.__setattr__(self, spec.name, int(value))
 
 #: The published costs as they are: the matched centre view as the guide (no CGAN), Eq. 5's phase shift, no
 #: flat-fielding, no sample weights, Jeon et al.'s τ, no shadow fill, no ZNCC term (and round 1's padding of a swept range, so the baselines stay as they were measured).

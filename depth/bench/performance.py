@@ -82,7 +82,10 @@ def _timed_run(lf, config: DepthConfig, repeat: int) -> dict[str, Any]:
     """Best-of-``repeat`` run of :func:`estimate` with its stages, peak RSS and accuracy."""
     best: dict[str, Any] | None = None
     walls = []
+    from depth.illumination.cgan import forget_generator_outputs
+
     for _ in range(repeat):
+        forget_generator_outputs()  # each run pays for its own generator pass (a CGAN guide)
         rss_before = _status_mib("VmRSS")
         reset = _reset_peak()
         start, cpu = time.perf_counter(), time.process_time()
@@ -168,7 +171,7 @@ FRESH_RUNS = (("fresh process, glibc defaults (palpate depth)", "0"), ("fresh pr
 FRESH_DEFAULT_RUN = FRESH_RUNS[0][0]
 
 
-def disparity_digest(disparity) -> str:
+def disparity_digest(disparity: "np.ndarray") -> str:
     """SHA-256 (first 16 hex digits) of a disparity map's bytes: equal digests, equal bits."""
     import numpy as np
 
@@ -206,13 +209,19 @@ def fresh_process_run(size: int, n_views: int, seed: int, tuning: str, timeout_s
     root = Path(__file__).resolve().parents[2]
     env = {**os.environ, MALLOC_TUNING_ENV: tuning,
            "PYTHONPATH": os.pathsep.join([str(root)] + [p for p in [os.environ.get("PYTHONPATH")] if p])}
-    done = subprocess.run([sys.executable, "-m", "depth.bench.performance", "--child", "--size", str(size),
-                           "--views", str(n_views), "--seed", str(seed)], cwd=root, env=env, capture_output=True,
-                          text=True, timeout=timeout_s)
+    try:
+        done = subprocess.run([sys.executable, "-m", "depth.bench.performance", "--child", "--size", str(size),
+                               "--views", str(n_views), "--seed", str(seed)], cwd=root, env=env, capture_output=True,
+                              text=True, timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        raise RuntimeError(f"the fresh-process run took more than {timeout_s:g} s and was stopped") from None
     if done.returncode != 0:
         tail = (done.stderr.strip().splitlines() or ["no output"])[-1]
         raise RuntimeError(f"the fresh-process run failed (exit {done.returncode}): {tail}")
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    lines = done.stdout.strip().splitlines()
+    if not lines:
+        raise RuntimeError("the fresh-process run printed no result")
+    return json.loads(lines[-1])
 
 
 def targets(result: dict[str, Any]) -> list[tuple[str, str, bool | None]]:

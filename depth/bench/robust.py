@@ -32,6 +32,8 @@ __all__ = ["run_method", "camera_benchmark", "lighting_benchmark", "lighting_sum
 #: Named variants of a preset, one switch off, so that what a mechanism does is measured in the same run.
 VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "paper_no_shadow_fill": ("paper", {"shadow_fill": False}),
+    # the CGAN output as the guide image of the cost-slice filter and texture mask (issue 11; not the default)
+    "paper_guide_cgan": ("paper", {"guide": "cgan"}),
     # the flat-field's log-gain polynomial and passes (the default: a quadratic, once)
     "paper_flat_quartic_twice": ("paper", {"photometric_poly_degree": 4, "photometric_passes": 2}),
     "paper_flat_quadratic_twice": ("paper", {"photometric_poly_degree": 2, "photometric_passes": 2}),

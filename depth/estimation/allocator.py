@@ -14,15 +14,16 @@ threshold to 1 GiB with ``mallopt`` at start-up makes the first call as fast as 
 
 In the whole pipeline it does not pay (``depth.bench.performance``'s fresh-process runs): the
 coarse sweep and the flat-field free large blocks before the cost stage, which raises glibc's own
-thresholds already, so a fresh ``palpate depth`` took the same CPU time with and without it
-(9.7 against 10.6 s, 11.0-11.7 against 11.0-11.2 s in interleaved runs on a loaded machine), while
-its peak resident memory rose by 70-80 MiB (one configuration of the bench went over 1 GiB).  So it
+thresholds already, so a fresh ``palpate depth`` gained no time beyond the runs' spread (tuned
+10.5-10.7 s against untuned 10.4-11.1 s of CPU, three interleaved runs each on a loaded machine),
+while the peak resident memory rose by 70-80 MiB in the benchmark's one process (one configuration
+went over 1 GiB) and by 44 MiB in a fresh one.  So it
 is **off by default**: ``PALPATE_MALLOC_TUNING=1`` turns it on, for a process that runs the cost
 stage first, e.g. a service calling :func:`depth.estimation.cost_batched.build_cost_volumes_batched`.
 
 This is a process-wide setting, so no library module applies it on import: the ``palpate``
 commands that run the depth pipeline (``palpate depth``, ``palpate bench-depth``) and the depth
-benchmarks call :func:`tune_malloc` once at start-up, which applies it only when the environment
+benchmarks ``depth.bench.accuracy`` and ``depth.bench.performance`` call :func:`tune_malloc` once at start-up, which applies it only when the environment
 variable ``PALPATE_MALLOC_TUNING`` is ``1``, ``on``, ``yes`` or ``true``.  The price: freed memory below
 1 GiB stays in the process (its resident size does not shrink after a run) until it exits.
 Elsewhere than Linux with glibc (macOS, Windows, musl) it does nothing.  The tuning changes

@@ -427,7 +427,11 @@ SINGLE_VIEW_THREADS = 1
 
 @contextlib.contextmanager
 def torch_threads(n: int) -> Iterator[None]:
-    """Run the block with ``n`` torch intra-op threads, then restore the previous count."""
+    """Run the block with ``n`` torch intra-op threads, then restore the previous count.
+
+    torch's thread count is process-wide (as in the batched cost stage): two pipelines running in
+    threads of one process can undo each other's setting, so run concurrent pipelines in separate
+    processes when their bits must match a single run's."""
     previous = torch.get_num_threads()
     torch.set_num_threads(n)
     try:
@@ -492,7 +496,9 @@ def cgan_views(views: np.ndarray, weights: str | os.PathLike | None = None, batc
 
     ``weights`` defaults to the bundled generator (:func:`default_weights_path`); the loaded
     model is cached per file.  A single view whose output is remembered
-    (:func:`remember_single_view_output`, bit-identical input) is not run again.
+    (:func:`remember_single_view_output`, bit-identical input) is not run again; a single view runs
+    on :data:`SINGLE_VIEW_THREADS` torch threads (the same bits whatever the machine's core count);
+    several views run on the current thread count, whose rounding their bits follow.
     """
     model = cached_generator(weights)
     views = np.asarray(views, dtype=np.float32)

@@ -37,8 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="use only views within this many steps of the centre (default: all)")
     parser.add_argument("--normalise", default=None, help="illumination normalisation method (default identity)")
     parser.add_argument("--guide", default=None,
-                        help="normalisation of the guide image of the cost filter and texture mask (default "
-                             "cgan for the paper and fast methods; none: the matched centre view)")
+                        help="normalisation of the guide image of the cost filter and texture mask, e.g. cgan "
+                             "(the paper's CGAN output; better under grazing light); default none: the matched "
+                             "centre view")
     parser.add_argument("--photometric", choices=("none", "gain", "lowpass", "lowpass_naive", "poly"), default=None,
                         help="flat-fielding of the views against the centre (default: the method's; paper: poly)")
     parser.add_argument("--zncc-weight", type=float, default=None,
@@ -71,7 +72,7 @@ def _config(args: argparse.Namespace):
                  if getattr(args, option) is not None}
     overrides.update({field: getattr(args, option) * 1e-6 for option, field in _MICROMETRE_OPTIONS.items()
                       if getattr(args, option) is not None})
-    if overrides.get("guide") == "none":
+    if str(overrides.get("guide", "")).lower() == "none":
         overrides["guide"] = None
     overrides["compute"] = args.compute
     if args.disparity_range is not None:

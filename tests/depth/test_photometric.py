@@ -82,9 +82,12 @@ def test_second_pass_and_higher_degree_follow_a_steep_moving_cos4_falloff(rng):
         flat_field(vign, coarse, _offsets(5), "poly", poly_degree=0)
     with pytest.raises(ValueError, match="passes"):
         flat_field(vign, coarse, _offsets(5), "poly", passes=0)
-    for bad in ({"photometric_poly_degree": 9}, {"photometric_passes": 0}):
+    for bad in ({"photometric_poly_degree": 9}, {"photometric_passes": 0}, {"photometric_passes": 1.5}):
         with pytest.raises(DepthError, match=next(iter(bad))):
             preset("paper", **bad)
+    whole = preset("paper", photometric_poly_degree=4.0, photometric_passes=2.0)  # integral floats become ints
+    assert (whole.photometric_poly_degree, whole.photometric_passes) == (4, 2)
+    assert isinstance(whole.photometric_passes, int)
 
 
 def test_coarse_sweep_finds_the_range_whatever_the_views_gains(rng):

@@ -162,7 +162,7 @@ def test_estimate_is_deterministic_and_reports_progress(rng):
     b, _, _ = estimate(lf, DepthConfig(threads=2))
     np.testing.assert_array_equal(a, b)
     finished = [stage for stage, f in calls if f == 1.0]
-    assert finished[:6] == ["normalise", "coarse", "photometric", "guide", "value", "cost"] and finished[-1] == "heightfield"
+    assert finished[:5] == ["normalise", "coarse", "photometric", "value", "cost"] and finished[-1] == "heightfield"
     assert any(stage == "cost" and 0 < f < 1 for stage, f in calls)  # per-view progress
 
 
@@ -185,8 +185,10 @@ def test_guide_image_is_a_separate_option_from_the_matched_views(rng):
     guided, _, diag = estimate(lf, DepthConfig(guide="tan-triggs"), track_memory=False)
     assert "guide" in diag["stages"] and "guide" not in estimate(lf, DepthConfig(guide=None),
                                                                  track_memory=False)[2]["stages"]
-    # the paper's CGAN output is the default guide; the baselines keep the matched view (published form)
-    assert DepthConfig().guide == "cgan" and "guide" in estimate(lf, DepthConfig(), track_memory=False)[2]["stages"]
+    # the matched view is the default guide (the CGAN guide measured worse under diffuse light), and the
+    # baselines keep it whatever the default (their published form)
+    assert DepthConfig().guide is None
+    assert all(preset(name, guide="cgan").guide == "cgan" for name in ("paper", "fast"))
     assert all(preset(name).guide is None for name in ("jeon", "wta_mu1", "plain_wta"))
     assert np.abs(guided - 0.3)[6:-6, 6:-6].max() < 0.05 and not np.array_equal(guided, base)
     with pytest.raises(DepthError, match="guide"):

@@ -93,7 +93,7 @@ def test_depth_command_takes_the_guide_image_option(small_lightfield, tmp_path, 
                  "--view-radius", "1", "--threads", "1", "--diagnostics", str(tmp_path / "d.json"), "--quiet"]) == 0
     diag = json.loads((tmp_path / "d.json").read_text())
     assert diag["config"]["guide"] == "cgan" and "guide" in diag["stages"]
-    assert main(["depth", str(small_lightfield), "-o", str(out), "--guide", "none", "--labels", "9",
+    assert main(["depth", str(small_lightfield), "-o", str(out), "--guide", "None", "--labels", "9",
                  "--view-radius", "1", "--threads", "1", "--diagnostics", str(tmp_path / "n.json"), "--quiet"]) == 0
     diag = json.loads((tmp_path / "n.json").read_text())
     assert diag["config"]["guide"] is None and "guide" not in diag["stages"]

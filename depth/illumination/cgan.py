@@ -421,7 +421,7 @@ def run_generator(model: UNetGenerator, views: np.ndarray, batch_size: int = 8) 
 
 #: torch threads of a single view's generator pass (the depth pipeline's guide, the shared correction):
 #: the convolutions' bits depend on the thread count (measured on the bundled sample: up to 1.8e-7
-#: between 1 and 2 threads), so a fixed count keeps the depth map the same on every machine.
+#: between 1 and 2 threads), so a fixed count keeps the map the same whatever the machine's core count.
 SINGLE_VIEW_THREADS = 1
 
 

@@ -118,7 +118,15 @@ def test_clipped_and_black_samples_keep_their_level(rng):
     assert plain[:4].max() < 0.5  # without it the clipped rows would be dimmed
 
 
-def test_remembered_outputs_stay_right_when_pipelines_run_in_threads(rng):
+@pytest.fixture
+def torch_thread_count():
+    """Restores torch's (process-wide) thread count after a test that changes it."""
+    previous = torch.get_num_threads()
+    yield
+    torch.set_num_threads(previous)
+
+
+def test_remembered_outputs_stay_right_when_pipelines_run_in_threads(rng, torch_thread_count):
     """The store of single-view outputs is shared by every thread: each thread gets its own view's output."""
     from concurrent.futures import ThreadPoolExecutor
 
@@ -133,7 +141,7 @@ def test_remembered_outputs_stay_right_when_pipelines_run_in_threads(rng):
         np.testing.assert_array_equal(out, expected[k % 6])
 
 
-def test_single_view_generator_pass_gives_the_same_bits_at_any_torch_thread_count(rng):
+def test_single_view_generator_pass_gives_the_same_bits_at_any_torch_thread_count(rng, torch_thread_count):
     """The depth pipeline's guide runs the generator on the centre view: its bits must not depend on
     the machine's cores (torch's convolutions round differently with other thread counts)."""
     view = rng.uniform(0.2, 0.8, (1, 40, 44, 3)).astype(np.float32)
@@ -144,4 +152,3 @@ def test_single_view_generator_pass_gives_the_same_bits_at_any_torch_thread_coun
         outs.append(normalise_views(view, "cgan")[0])
         assert torch.get_num_threads() == threads  # restored after the pass
     np.testing.assert_array_equal(outs[0], outs[1])
-    torch.set_num_threads(1)

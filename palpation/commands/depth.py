@@ -42,6 +42,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "centre view")
     parser.add_argument("--photometric", choices=("none", "gain", "lowpass", "lowpass_naive", "poly"), default=None,
                         help="flat-fielding of the views against the centre (default: the method's; paper: poly)")
+    parser.add_argument("--photometric-degree", type=int, default=None,
+                        help="total degree of the flat-field's log-gain polynomial (default 2; 4 with "
+                             "--photometric-passes 2 follows vignetting left in the views better, at 2.4x the stage's time)")
+    parser.add_argument("--photometric-passes", type=int, default=None,
+                        help="flat-field passes, each on the previous one's output (default 1)")
     parser.add_argument("--zncc-weight", type=float, default=None,
                         help="share of the ZNCC term in C_mu, 0..1 (default: the method's; paper 0.85, baselines 0)")
     parser.add_argument("--hole-fill", choices=("raise", "symmetric", "confidence"), default=None,
@@ -60,7 +65,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 #: ``palpate depth`` options passed to :class:`depth.pipeline.DepthConfig` as they are (option -> field)
 _PLAIN_OPTIONS = {"labels": "n_labels", "shift": "shift_method", "normalise": "normalise", "guide": "guide",
-                  "photometric": "photometric", "zncc_weight": "zncc_weight", "hole_fill": "hole_fill_mode"}
+                  "photometric": "photometric", "photometric_degree": "photometric_poly_degree",
+                  "photometric_passes": "photometric_passes", "zncc_weight": "zncc_weight", "hole_fill": "hole_fill_mode"}
 #: options given in micrometres (option -> field in metres)
 _MICROMETRE_OPTIONS = {"spacing_um": "spacing_m", "depth_per_disparity_um": "depth_per_disparity_m"}
 

@@ -116,3 +116,14 @@ def test_depth_command_tunes_malloc_before_the_pipeline_only_when_asked(small_li
     assert main(args) == 0
     assert calls[-1] == "estimate" and len(calls) == 2  # tuned once, before the pipeline
     assert not calls[0].applied and allocator.MALLOC_TUNING_ENV in calls[0].reason
+
+
+def test_depth_command_passes_the_flat_field_degree_and_passes(small_lightfield, tmp_path, capsys):
+    out = tmp_path / "p.npz"
+    assert main(["depth", str(small_lightfield), "-o", str(out), "--photometric-degree", "4", "--photometric-passes",
+                 "2", "--labels", "9", "--view-radius", "1", "--threads", "1", "--no-preview",
+                 "--diagnostics", str(tmp_path / "p.json"), "--quiet"]) == 0
+    config = json.loads((tmp_path / "p.json").read_text())["config"]
+    assert (config["photometric_poly_degree"], config["photometric_passes"]) == (4, 2)
+    assert main(["depth", str(small_lightfield), "-o", str(out), "--photometric-passes", "0", "--quiet"]) == 2
+    assert "photometric_passes" in capsys.readouterr().err

@@ -198,7 +198,12 @@ def run(args: argparse.Namespace) -> int:
                     print(f"palpate view: warning: no plot/summary for the session: {exc}", file=sys.stderr)
         if window is not None:
             window.close()
-    return 1 if (servo is not None and servo.result is not None and servo.result.fault) else 0
+    result = servo.result if servo is not None else None
+    if result is not None and not result.fault and result.stop_reason == "SIGINT":
+        # Ctrl-C reaches the whole process group; when the servo process takes it first and the
+        # viewer closes on its end, the command still ends as an interrupted one (exit 130)
+        raise KeyboardInterrupt
+    return 1 if (result is not None and result.fault) else 0
 
 
 def _screenshot(viewer, args: argparse.Namespace, width: int, height: int) -> None:

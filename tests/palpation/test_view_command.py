@@ -195,3 +195,42 @@ def test_ctrl_c_stops_viewer_and_servo_loop(hf_file, tmp_path):
     assert proc.returncode == 130, err
     assert "palpate: interrupted" in err
     assert (rec / "trace.npz").is_file()  # the servo process saved the session on its way out
+
+
+def _child_pids(pid: int) -> list[int]:
+    """Direct children of ``pid`` (Linux /proc)."""
+    children = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                children.append(int(entry.name))
+    return children
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc to find the servo process")
+def test_ctrl_c_that_only_the_servo_process_takes_still_ends_the_command_as_interrupted(hf_file, tmp_path):
+    """Ctrl-C goes to the whole process group, and which process handles it first is a race: when the
+    servo process stops on it and the viewer closes on the servo's end, the command still exits 130."""
+    import os
+    import signal
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "palpation", "view", "--heightfield", str(hf_file),
+                             "--duration-s", "60", "--size", "100x80"], cwd=REPO_ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        time.sleep(4.0)
+        for child in _child_pids(proc.pid):  # the servo process (a resource tracker, if any, ignores SIGINT)
+            os.kill(child, signal.SIGINT)
+        out, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert "servo loop stopped (SIGINT)" in out
+    assert proc.returncode == 130, err
+    assert "palpate: interrupted" in err

@@ -536,15 +536,28 @@ def _detail_volume(c_mu: np.ndarray, matched: np.ndarray, t: float) -> np.ndarra
     return out
 
 
-def _auto_exposure(lf: LightField, diagnostics: dict[str, Any]) -> LightField:
-    """Stretch a dark light field (e.g. 12-bit data in uint16) so its 99.9th percentile is 0.9."""
+def _exposure_gain(lf: LightField) -> float | None:
+    """The gain that stretches a dark light field (e.g. 12-bit data in uint16) so that its centre
+    view's 99.9th percentile is 0.9, or None when it is bright enough (or black)."""
     top = float(np.percentile(lf.views[lf.centre_index], 99.9))
-    if top >= 0.5 or top <= 0:
+    return None if top >= 0.5 or top <= 0 else 0.9 / top
+
+
+def _auto_exposure(lf: LightField, diagnostics: dict[str, Any]) -> LightField:
+    """``lf`` stretched by :func:`_exposure_gain` (the gain goes into ``diagnostics``)."""
+    gain = _exposure_gain(lf)
+    if gain is None:
         return lf
-    gain = 0.9 / top
     diagnostics["exposure_gain"] = gain
     views = np.clip(lf.views * np.float32(gain), 0.0, 1.0)
     return LightField(views=views, metadata=lf.metadata, ground_truth=lf.ground_truth, validity=lf.validity)
+
+
+def _exposed_centre_view(lf: LightField, auto_exposure: bool) -> np.ndarray:
+    """The centre view (H, W, 3) as :func:`_auto_exposure` would leave it, without copying the other views."""
+    gain = _exposure_gain(lf) if auto_exposure else None
+    centre = lf.centre_view
+    return centre if gain is None else np.clip(centre * np.float32(gain), 0.0, 1.0)
 
 
 def _view_offsets(lf: LightField, radius: int | None) -> list[tuple[int, int]]:
@@ -714,8 +727,8 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
     ref = views[lf_n.centre_index]
     if config.guide is not None:
         def guide():
-            source = _auto_exposure(lf, {}) if config.auto_exposure else lf
-            return normalise_views(source.centre_view[None], config.guide, **config.guide_options)[0]
+            centre = _exposed_centre_view(lf, config.auto_exposure)
+            return normalise_views(centre[None], config.guide, **config.guide_options)[0]
 
         ref = timer.run("guide", guide)
 

@@ -210,3 +210,16 @@ def test_sub_label_refinement_on_c_mu_keeps_the_wrinkles_depth():
     depth_new = wrinkle_depth_recovery(new, lf.ground_truth, border=8)
     assert depth_old < 0.42 < 0.48 < depth_new
     assert _metrics(new, lf.ground_truth, 8)[0] <= 1.1 * _metrics(old, lf.ground_truth, 8)[0]
+
+
+def test_the_guide_stretches_only_the_centre_view_as_auto_exposure_does(rng):
+    """The guide of a dark light field is the centre view stretched as the matched views are, bit for bit,
+    without a stretched copy of every view."""
+    from depth.pipeline import _auto_exposure, _exposed_centre_view
+
+    for scale in (0.2, 1.0):  # dark (stretched) and bright (left as it is)
+        lf = LightField(_plane(rng, 0.3, n=3, size=24) * np.float32(scale))
+        np.testing.assert_array_equal(_exposed_centre_view(lf, True), _auto_exposure(lf, {}).centre_view)
+        np.testing.assert_array_equal(_exposed_centre_view(lf, False), lf.centre_view)
+    dark = LightField(_plane(rng, 0.3, n=3, size=24) * np.float32(0.2))
+    assert not np.array_equal(_exposed_centre_view(dark, True), _exposed_centre_view(dark, False))  # it was stretched

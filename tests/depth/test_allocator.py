@@ -26,10 +26,17 @@ def test_the_environment_variable_turns_it_on(value):
 
 
 def test_applied_on_glibc_linux_and_a_no_op_elsewhere():
-    done = tune_malloc(environ={MALLOC_TUNING_ENV: "1"})
-    assert done.applied is GLIBC_LINUX
+    import json
+    import subprocess
+
+    # in a process of its own: the tuning is process-wide and stays for the life of the process
+    code = ("import json; from depth.estimation.allocator import tune_malloc; "
+            f"d = tune_malloc(environ={{{MALLOC_TUNING_ENV!r}: '1'}}); print(json.dumps([d.applied, d.reason]))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
+    applied, reason = json.loads(done.stdout.strip().splitlines()[-1])
+    assert applied is GLIBC_LINUX
     if not GLIBC_LINUX:
-        assert done.reason
+        assert reason
 
 
 @pytest.mark.skipif(not GLIBC_LINUX, reason="mallopt is glibc's")

@@ -299,17 +299,13 @@ class _Context:
         dx = -disp[None, :] * dv[:, None]
         ey = torch.exp(self.ky * dy[..., None].to(torch.complex64))  # (B, Lb, hp)
         ex = torch.exp(self.kx * dx[..., None].to(torch.complex64))  # (B, Lb, wr)
-        if buf is not None:
-            phase = torch.mul(ey[..., :, None], ex[..., None, :], out=buf.phase)
-            product = torch.mul(spectra[:, None], phase[:, :, None], out=buf.product)
-            # irfft2 into a reused ``out=`` was slower (3.7 against 3.1 ms per pair with the malloc
-            # tuning, 5.8 against 4.0 without): its output stays a fresh tensor
-            return torch.fft.irfft2(product, s=self.padded)[..., self.crop[0], self.crop[1]]
-        phase = ey[..., :, None] * ex[..., None, :]  # (B, Lb, hp, wr)
-        product = spectra[:, None] * phase[:, :, None]  # (B, Lb, C, hp, wr)
+        phase = torch.mul(ey[..., :, None], ex[..., None, :], out=None if buf is None else buf.phase)  # (B, Lb, hp, wr)
+        product = torch.mul(spectra[:, None], phase[:, :, None],
+                            out=None if buf is None else buf.product)  # (B, Lb, C, hp, wr)
         del phase
-        out = torch.fft.irfft2(product, s=self.padded)
-        return out[..., self.crop[0], self.crop[1]]
+        # irfft2 into a reused ``out=`` was slower (3.7 against 3.1 ms per pair with the malloc
+        # tuning, 5.8 against 4.0 without): its output stays a fresh tensor
+        return torch.fft.irfft2(product, s=self.padded)[..., self.crop[0], self.crop[1]]
 
     def _grad_terms(self, diff, lam, buf: "_PairBuffers | None" = None):
         """``λ min((∂x diff)², τ) + (1-λ) min((∂y diff)², τ)`` with ``∂`` the plain central

@@ -28,7 +28,7 @@ from palpation.velocity import KalmanVelocity, LowpassVelocity
 #: with the former 2 mm patch clamped to 64 cells: 0.883, 0.840, 0.915, 0.789, 0.472.
 CORNERS = [
     ("correlated", 25e-6, 80e-6, 10.0, 0.83, 1.5),
-    ("white", 10e-6, 30e-6, 5.0, 0.75, 1.0),
+    ("white", 10e-6, 30e-6, 5.0, 0.77, 1.0),  # 0.79 before the 3 mm patch, which trades this corner (0.840 -> 0.795)
     ("correlated", 25e-6, 100e-6, 20.0, 0.87, 5.0),
     ("correlated", 10e-6, 30e-6, 40.0, 0.77, 3.0),
     ("correlated", 25e-6, 30e-6, 10.0, 0.50, 1.0),  # the 30 µm target case: far under 0.75 (force_bound.md)

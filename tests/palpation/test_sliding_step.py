@@ -17,6 +17,7 @@ import numpy as np
 
 from palpation.metrics import max_force_step, steady_sliding_mask
 from palpation.noise_bench import generated_surface
+from palpation.safety import SafetyParams
 from palpation.simulate import simulate
 from palpation.surface import SurfaceParams
 
@@ -32,7 +33,9 @@ def test_the_largest_sliding_step_is_the_relief_crossed_not_noise_or_the_envelop
     trace, mask = _run(hf, 50e-6)
     commanded = max_force_step(trace, mask)
     rendered = max_force_step(trace, mask, column="render_force")
-    assert 0.15 < commanded <= 0.2 + 1e-9 and rendered >= 0.95 * commanded   # asked for by the contact itself
+    cap = SafetyParams().max_rate_n_per_s * 1e-3  # the envelope's rate limit per 1 ms tick, N
+    assert 0.15 < rendered < 0.25                                      # measured 0.212 N: asked for by the contact itself
+    assert commanded <= cap + 1e-9 and commanded >= 0.95 * min(rendered, cap)  # what the envelope lets through
     force = trace.vec("render_force", "n")
     step = np.linalg.norm(np.diff(force, axis=0), axis=1)
     k = int(np.argmax(np.where(mask[1:] & mask[:-1], step, 0.0)))

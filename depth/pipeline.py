@@ -271,6 +271,11 @@ class DepthConfig:
             raise DepthError(f"DepthConfig.photometric_passes must be >= 1, got {self.photometric_passes!r}")
         if not 1 <= self.photometric_poly_degree <= 6:
             raise DepthError(f"DepthConfig.photometric_poly_degree must lie in 1..6, got {self.photometric_poly_degree!r}")
+        if self.photometric != "poly" and self.photometric_poly_degree != 2:
+            raise DepthError(f"DepthConfig.photometric_poly_degree applies to photometric='poly' only, "
+                             f"not {self.photometric!r}")
+        if self.photometric == "none" and self.photometric_passes != 1:
+            raise DepthError("DepthConfig.photometric_passes needs a flat-field, but photometric is 'none'")
         if self.subpixel_zncc_weight is not None and not 0.0 <= self.subpixel_zncc_weight <= 1.0:
             raise DepthError(f"DepthConfig.subpixel_zncc_weight must lie in [0, 1] or be None, "
                              f"got {self.subpixel_zncc_weight!r}")

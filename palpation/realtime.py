@@ -128,6 +128,11 @@ class ServoResult:
     lateness_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     messages: list[str] = field(default_factory=list)
 
+    @property
+    def interrupted(self) -> bool:
+        """Stopped by a SIGINT (Ctrl-C) that reached the servo process, without a fault."""
+        return self.fault is None and self.stop_reason == signal.Signals.SIGINT.name
+
 
 def lateness_summary(lateness_s: np.ndarray, bound_s: float = ON_TIME_BOUND_S) -> dict[str, float]:
     """On-time fraction and lateness percentiles (seconds) of per-tick lateness values."""

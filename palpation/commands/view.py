@@ -199,7 +199,7 @@ def run(args: argparse.Namespace) -> int:
         if window is not None:
             window.close()
     result = servo.result if servo is not None else None
-    if result is not None and not result.fault and result.stop_reason == "SIGINT":
+    if result is not None and result.interrupted:
         # Ctrl-C reaches the whole process group; when the servo process takes it first and the
         # viewer closes on its end, the command still ends as an interrupted one (exit 130)
         raise KeyboardInterrupt

@@ -127,3 +127,10 @@ def test_depth_command_passes_the_flat_field_degree_and_passes(small_lightfield,
     assert (config["photometric_poly_degree"], config["photometric_passes"]) == (4, 2)
     assert main(["depth", str(small_lightfield), "-o", str(out), "--photometric-passes", "0", "--quiet"]) == 2
     assert "photometric_passes" in capsys.readouterr().err
+    # a degree or passes the chosen flat-field would ignore are refused, not silently dropped
+    assert main(["depth", str(small_lightfield), "-o", str(out), "--photometric", "none", "--photometric-passes",
+                 "2", "--quiet"]) == 2
+    assert "photometric_passes" in capsys.readouterr().err
+    assert main(["depth", str(small_lightfield), "-o", str(out), "--photometric", "gain", "--photometric-degree",
+                 "4", "--quiet"]) == 2
+    assert "photometric_poly_degree" in capsys.readouterr().err

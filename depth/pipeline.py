@@ -54,7 +54,7 @@ from depth.estimation.optimize import (confident_labels, eq12_energy, filter_cos
                             weighted_median_filter)
 from depth.estimation.refine import HOLE_FILL_MODES, hole_fill, texture_mask
 from depth.estimation.coarse import coarse_sweep
-from depth.estimation.photometric import (FLAT_FIELD_MODES, SATURATION_LEVEL, bad_views, flat_field, noise_sigma,
+from depth.estimation.photometric import (FLAT_FIELD_MODES, QUANTISATION_SIGMA, SATURATION_LEVEL, bad_views, flat_field, noise_sigma,
                                          sample_weights, saturation_weights, view_noise_weights)
 from depth.estimation.uncertainty import disparity_std, load_calibration
 from depth.lightfield.lytro_optics import LYTRO_SPACING_M, lytro_depth_per_disparity_m
@@ -679,7 +679,7 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
             stage_maps[name] = (disp_lo + frac * kappa).astype(np.float32)
 
     def photometric():
-        sigma = max(noise_sigma(views), 1.0 / (255.0 * math.sqrt(12.0)))
+        sigma = max(noise_sigma(views), QUANTISATION_SIGMA)
         flat = flat_field(views, coarse_map, offsets, config.photometric, config.photometric_sigma_px, base_w,
                           threads=_threads(config), poly_degree=config.photometric_poly_degree,
                           passes=config.photometric_passes)

@@ -48,6 +48,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import math
+
 import cv2
 import numpy as np
 
@@ -83,16 +85,26 @@ def noise_sigma(views: np.ndarray) -> float:
     return float(np.median([_view_sigma(views[a, b]) for a, b in sorted(picks)]))
 
 
+#: Immerkær's noise-estimation kernel (a difference of two Laplacians; 1996).
+_IMMERKAER = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
+#: The kernel's gain on white noise (6) times the median absolute deviation of a unit Gaussian:
+#: the median of :func:`immerkaer_response` over a region, divided by it, is the region's noise σ.
+IMMERKAER_MAD = 0.6745 * 6.0
+#: The quantisation noise of 8-bit data (1/255/sqrt(12)): the smallest noise σ the pipeline assumes.
+QUANTISATION_SIGMA = 1.0 / (255.0 * math.sqrt(12.0))
+
+
+def immerkaer_response(plane: np.ndarray) -> np.ndarray:
+    """|Immerkær kernel * plane| of an (H, W) plane, float32, reflected borders (see :data:`IMMERKAER_MAD`)."""
+    return np.abs(cv2.filter2D(np.ascontiguousarray(plane, dtype=np.float32), cv2.CV_32F, _IMMERKAER,
+                               borderType=cv2.BORDER_REFLECT))
+
+
 def _view_sigma(view: np.ndarray) -> float:
     """Noise σ of one view (median over its channels), as :func:`noise_sigma`."""
-    kernel = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
     view = np.asarray(view, np.float32)
     planes = [view[..., k] for k in range(view.shape[-1])] if view.ndim == 3 else [view]
-    values = []
-    for plane in planes:
-        response = cv2.filter2D(np.ascontiguousarray(plane), cv2.CV_32F, kernel, borderType=cv2.BORDER_REFLECT)
-        values.append(float(np.median(np.abs(response[1:-1, 1:-1]))) / (0.6745 * 6.0))
-    return float(np.median(values))
+    return float(np.median([float(np.median(immerkaer_response(p)[1:-1, 1:-1])) / IMMERKAER_MAD for p in planes]))
 
 
 def view_noise_weights(views: np.ndarray, offsets: list[tuple[int, int]]) -> dict[tuple[int, int], float]:

@@ -43,17 +43,21 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from depth.estimation.channels import channel_mean
+from depth.estimation.guided import box_mean
+from depth.estimation.photometric import IMMERKAER_MAD, QUANTISATION_SIGMA, immerkaer_response
+
 __all__ = ["shadow_confidence", "fill_from_confident", "apply_data_confidence"]
 
-#: The quantisation noise of 8-bit data (1/255/sqrt(12)): the smallest σ a shadow is granted.
-MIN_SIGMA = 1.0 / (255.0 * np.sqrt(12.0))
+#: The smallest σ a shadow is granted: the quantisation noise of 8-bit data.
+MIN_SIGMA = QUANTISATION_SIGMA
 #: Fewest dark pixels for the shadow's own noise estimate (else the global σ is used).
 MIN_DARK_PIXELS = 64
 
 
 def _grey(view: np.ndarray) -> np.ndarray:
     grey = np.asarray(view, np.float32)
-    return np.ascontiguousarray(grey.mean(axis=-1) if grey.ndim == 3 else grey, dtype=np.float32)
+    return np.ascontiguousarray(channel_mean(grey) if grey.ndim == 3 else grey, dtype=np.float32)
 
 
 def shadow_confidence(view: np.ndarray, sigma: float, dark_level: float = 0.25, dark_soft: float = 2.0,
@@ -84,12 +88,9 @@ def shadow_confidence(view: np.ndarray, sigma: float, dark_level: float = 0.25, 
         return np.ones(grey.shape, np.float32), float(sigma)
     shadow_sigma = float(sigma)
     if int(dark.sum()) >= MIN_DARK_PIXELS:
-        kernel = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
-        response = np.abs(cv2.filter2D(grey, cv2.CV_32F, kernel, borderType=cv2.BORDER_REFLECT))
-        shadow_sigma = max(float(np.median(response[dark])) / (0.6745 * 6.0), MIN_SIGMA)
-    size = (2 * int(radius_px) + 1,) * 2
-    mean = cv2.boxFilter(grey, cv2.CV_32F, size, borderType=cv2.BORDER_REFLECT)
-    mean_sq = cv2.boxFilter(grey * grey, cv2.CV_32F, size, borderType=cv2.BORDER_REFLECT)
+        shadow_sigma = max(float(np.median(immerkaer_response(grey)[dark])) / IMMERKAER_MAD, MIN_SIGMA)
+    mean = box_mean(grey, radius_px)
+    mean_sq = box_mean(grey * grey, radius_px)
     var = np.maximum(mean_sq - mean * mean, 0.0)
     s = np.float32(shadow_sigma)
     snr = np.sqrt(np.maximum(var - s * s, 0.0)) / s
@@ -123,8 +124,10 @@ def _plane_fit(disparity: np.ndarray, weight: np.ndarray, sigma_px: float) -> tu
     g = np.exp(-0.5 * (x / sigma) ** 2)
     k0, k1, k2 = g, g * x, g * x * x
 
+    c, cd = c.astype(np.float64), cd.astype(np.float64)
+
     def corr(image: np.ndarray, kx: np.ndarray, ky: np.ndarray) -> np.ndarray:
-        return cv2.sepFilter2D(image.astype(np.float64), cv2.CV_64F, kx, ky, borderType=cv2.BORDER_CONSTANT)
+        return cv2.sepFilter2D(image, cv2.CV_64F, kx, ky, borderType=cv2.BORDER_CONSTANT)
 
     s00, s10, s01 = corr(c, k0, k0), corr(c, k1, k0), corr(c, k0, k1)
     s20, s11, s02 = corr(c, k2, k0), corr(c, k1, k1), corr(c, k0, k2)
@@ -134,7 +137,7 @@ def _plane_fit(disparity: np.ndarray, weight: np.ndarray, sigma_px: float) -> tu
     m12 = s10 * s02 - s11 * s01
     m13 = s10 * s11 - s20 * s01
     det = s00 * m11 - s10 * m12 + s01 * m13
-    num = t0 * m11 - t1 * (s10 * s02 - s01 * s11) + t2 * (s10 * s11 - s01 * s20)
+    num = t0 * m11 - t1 * m12 + t2 * m13
     tiny = 1e-12 * np.maximum(s00, 1e-30) ** 3
     mean = t0 / np.maximum(s00, 1e-30)
     value = np.where(np.abs(det) > tiny, num / np.where(np.abs(det) > tiny, det, 1.0), mean)
@@ -161,6 +164,9 @@ def fill_from_confident(disparity: np.ndarray, weight: np.ndarray, min_certainty
     takes the smallest scale at which the confident weight in its window is at least
     ``min_certainty`` of a full window's (the largest scale where none is).
     """
+    if not first_sigma_px > 0 or not max_scale_share > 0 or not 0 < min_certainty <= 1:
+        raise ValueError(f"fill_from_confident: need first_sigma_px > 0, max_scale_share > 0 and 0 < min_certainty "
+                         f"<= 1, got {first_sigma_px!r}, {max_scale_share!r}, {min_certainty!r}")
     disparity = np.asarray(disparity, np.float32)
     weight = np.asarray(weight, np.float32)
     if weight.shape != disparity.shape:

@@ -115,3 +115,12 @@ def test_the_pipeline_changes_only_shadowed_pixels_and_nothing_under_diffuse_lig
     _, _, diag_d = estimate(diffuse, preset("paper"), track_memory=False)
     # no pixel is dark: the mask is all ones, the fill does not run, the map is the one without it
     assert diag_d["shadow"]["low_share"] == 0.0 and "shadow_fill" not in diag_d["stages"]
+
+
+def test_fill_from_confident_refuses_scales_that_would_never_end():
+    d = np.zeros((16, 16), np.float32)
+    w = np.ones((16, 16), np.float32)
+    w[4:8, 4:8] = 0.0
+    for bad in ({"first_sigma_px": 0.0}, {"max_scale_share": 0.0}, {"min_certainty": 0.0}, {"min_certainty": 1.5}):
+        with pytest.raises(ValueError, match="fill_from_confident"):
+            fill_from_confident(d, w, **bad)

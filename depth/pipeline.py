@@ -46,6 +46,7 @@ from depth.estimation.cost import build_cost_volumes, combine_costs, cost_volume
 from depth.estimation.cost_batched import (BATCHED_SHIFTS, COMPUTE_CHOICES, ComputeError, accumulator_count,
                                            build_cost_volumes_batched, plan_batches, resolve_device)
 from depth.estimation.heightfield import Heightfield
+from depth.estimation.guided import GuidedFilter
 from depth.lightfield.model import LightField
 from depth.lightfield.strips import run_strips
 from depth.illumination.normalise import METHODS as NORMALISE_METHODS
@@ -554,15 +555,19 @@ def _auto_exposure(lf: LightField, diagnostics: dict[str, Any]) -> LightField:
     if gain is None:
         return lf
     diagnostics["exposure_gain"] = gain
-    views = np.clip(lf.views * np.float32(gain), 0.0, 1.0)
-    return LightField(views=views, metadata=lf.metadata, ground_truth=lf.ground_truth, validity=lf.validity)
+    return LightField(views=_expose(lf.views, gain), metadata=lf.metadata, ground_truth=lf.ground_truth,
+                      validity=lf.validity)
+
+
+def _expose(views: np.ndarray, gain: float) -> np.ndarray:
+    """``views`` (any shape, intensities) times ``gain``, clipped to [0, 1], float32."""
+    return np.clip(views * np.float32(gain), 0.0, 1.0)
 
 
 def _exposed_centre_view(lf: LightField, auto_exposure: bool) -> np.ndarray:
     """The centre view (H, W, 3) as :func:`_auto_exposure` would leave it, without copying the other views."""
     gain = _exposure_gain(lf) if auto_exposure else None
-    centre = lf.centre_view
-    return centre if gain is None else np.clip(centre * np.float32(gain), 0.0, 1.0)
+    return lf.centre_view if gain is None else _expose(lf.centre_view, gain)
 
 
 def _view_offsets(lf: LightField, radius: int | None) -> list[tuple[int, int]]:
@@ -816,10 +821,9 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
     keep("matched", volume)
     if config.cost_filter:
         def filtered():
-            out = filter_cost_volume(volume, ref, config.filter_radius, config.filter_eps, threads=_threads(config))
-            ev = (None if evidence_volume is None
-                  else filter_cost_volume(evidence_volume, ref, config.filter_radius, config.filter_eps,
-                                           threads=_threads(config)))
+            guide = GuidedFilter(ref, config.filter_radius, config.filter_eps)  # one guide for both volumes
+            out = filter_cost_volume(volume, guide, threads=_threads(config))
+            ev = None if evidence_volume is None else filter_cost_volume(evidence_volume, guide, threads=_threads(config))
             return out, ev
 
         volume, evidence_volume = timer.run("filter", filtered)
@@ -859,7 +863,7 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
                                                                  config.wmf_radius, config.wmf_eps))
     if config.subpixel:
         def refine_labels():
-            share = detail_share if evidence_volume is not None else None
+            share = detail_share  # set only where C_μ was kept for it (evidence_volume)
             diagnostics["subpixel_zncc_weight"] = (config.zncc_weight if use_zncc else 0.0) if share is None else share
             detail = volume if share is None else _detail_volume(evidence_volume, volume, share / config.zncc_weight)
             return subpixel_refine(detail, labels, config.subpixel_search_labels if share is not None else 0)

@@ -393,7 +393,7 @@ class _PairBuffers:
         self.gx = torch.empty((1, 1, n_diff - 3, h, w), dtype=f32)
         self.gy = torch.empty((1, 1, n_diff - 3, h, w), dtype=f32)
         self.cost1 = torch.empty((1, 1, h, w), dtype=f32)
-        self.weight = torch.empty((1, 1, h, w), dtype=f32)
+        self.weight = torch.empty((1, 1, h, w), dtype=f32) if ctx.has_validity else None  # only the validity's
 
 
 class _Accumulators:

@@ -36,15 +36,17 @@ __all__ = ["filter_cost_volume", "winner_takes_all", "confident_labels", "eq12_e
            "graph_cut", "local_minimum_labels", "subpixel_refine", "weighted_median_filter"]
 
 
-def filter_cost_volume(volume: np.ndarray, guide: np.ndarray, radius: int = 5,
+def filter_cost_volume(volume: np.ndarray, guide: "np.ndarray | GuidedFilter", radius: int = 5,
                        eps: float = 1e-4, threads: int | None = None) -> np.ndarray:
     """Guided-filter every slice of ``volume`` (L, H, W) with ``guide`` (H, W[, 3]); in place.
 
     Returns the same array (float32).  ``radius`` in pixels, ``eps`` in squared guide units;
-    ``threads``: slices filtered on that many threads (default all cores; OpenCV and NumPy
-    release the GIL, the slices are independent, so the result does not depend on it).
+    ``guide`` may be a :class:`GuidedFilter` already built (then ``radius`` and ``eps`` are its
+    own), so that several volumes share one guide's statistics; ``threads``: slices filtered on
+    that many threads (default all cores; OpenCV and NumPy release the GIL, the slices are
+    independent, so the result does not depend on it).
     """
-    gf = GuidedFilter(guide, radius, eps)
+    gf = guide if isinstance(guide, GuidedFilter) else GuidedFilter(guide, radius, eps)
 
     def one(k: int) -> None:
         volume[k] = gf(volume[k])

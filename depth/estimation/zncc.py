@@ -164,6 +164,9 @@ def zncc_cost_volume(views: np.ndarray, disparities: np.ndarray, offsets: Sequen
     total = sum(weights.values())
     if not total > 0:
         raise ValueError("zncc_cost_volume: the view weights sum to zero")
+    if sample_weights is not None and np.shape(sample_weights) != views.shape[:4]:
+        raise ValueError(f"zncc_cost_volume: sample_weights must have shape {views.shape[:4]}, "
+                         f"got {np.shape(sample_weights)}")
     shifters = []
     for du, dv in offsets:
         if weights[(du, dv)] > 0:

@@ -114,3 +114,10 @@ def test_per_sample_weights_leave_out_a_corrupted_view_where_they_are_zero():
     assert np.abs(spoiled - clean).max() > 0.02  # it moved the volume ...
     others = [o for o in offsets if o != (-1, -1)]
     np.testing.assert_allclose(mended, zncc_cost_volume(views, labels, others, 2, 0.003), atol=1e-5)  # ... not now
+
+
+def test_sample_weights_of_the_wrong_shape_are_a_clear_error():
+    views = np.random.default_rng(0).uniform(0.2, 0.8, (3, 3, 20, 20, 3)).astype(np.float32)
+    offsets = [(a, b) for a in (-1, 0, 1) for b in (-1, 0, 1) if (a, b) != (0, 0)]
+    with pytest.raises(ValueError, match="sample_weights"):
+        zncc_cost_volume(views, np.linspace(-0.5, 0.5, 5), offsets, sample_weights=np.ones((3, 3, 10, 10)))

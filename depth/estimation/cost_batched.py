@@ -34,6 +34,7 @@ give the same costs (float32 tolerance) and the same labels.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import threading
@@ -45,6 +46,7 @@ import numpy as np
 
 from depth.estimation.cost import direction_weight, window_mean
 from depth.estimation.shift import _TAPS, SeparableShifter, padded_shape
+from depth.lightfield.strips import library_threads
 
 __all__ = ["BATCHED_SHIFTS", "COMPUTE_CHOICES", "ComputeError", "resolve_device", "BatchPlan", "plan_batches",
            "batched_cost_bytes", "accumulator_count", "build_cost_volumes_batched", "CUDA_INSTALL_HINT"]
@@ -504,14 +506,11 @@ def build_cost_volumes_batched(
     halves = [offsets[0::2], offsets[1::2]] if split else [offsets]
     vb, lb = plan.views_per_block, plan.labels_per_block
     blocks = [(half, part[i:i + vb]) for half, part in enumerate(halves) for i in range(0, len(part), vb)]
-    import cv2
-
-    previous_threads, previous_cv_threads = torch.get_num_threads(), cv2.getNumThreads()
+    threads_set = contextlib.ExitStack()
     if device == "cpu":
         # one torch (and OpenCV) thread per worker: the workers' ops release the GIL and run side
         # by side (torch's own OpenMP threads on cache-sized blocks were 2-5x slower on a loaded machine)
-        torch.set_num_threads(1)
-        cv2.setNumThreads(1)
+        threads_set.enter_context(library_threads(torch_threads=1, opencv_threads=1))
     done = [0]
     lock = threading.Lock()
     try:
@@ -561,8 +560,7 @@ def build_cost_volumes_batched(
             out = [as_np(vol) for vol in volumes]
             blind = as_np(unseen.all(dim=0)) if w_sum is not None else None
     finally:
-        torch.set_num_threads(previous_threads)
-        cv2.setNumThreads(previous_cv_threads)
+        threads_set.close()
     if blind is not None:
         fill_blind_pixels(out, blind, tau1)
     for vol in out:

@@ -42,11 +42,13 @@ import threading
 from collections import OrderedDict
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
+
+from depth.lightfield.strips import library_threads
 
 __all__ = [
     "GeneratorConfig", "DiscriminatorConfig", "UNetGenerator", "PatchDiscriminator", "CGANWeightsError",
@@ -425,19 +427,10 @@ def run_generator(model: UNetGenerator, views: np.ndarray, batch_size: int = 8) 
 SINGLE_VIEW_THREADS = 1
 
 
-@contextlib.contextmanager
-def torch_threads(n: int) -> Iterator[None]:
-    """Run the block with ``n`` torch intra-op threads, then restore the previous count.
-
-    torch's thread count is process-wide (as in the batched cost stage): two pipelines running in
-    threads of one process can undo each other's setting, so run concurrent pipelines in separate
-    processes when their bits must match a single run's."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(previous)
+def torch_threads(n: int) -> contextlib.AbstractContextManager[None]:
+    """Run the block with ``n`` torch intra-op threads, then restore the previous count
+    (:func:`depth.lightfield.strips.library_threads`, which says why such blocks belong in one thread)."""
+    return library_threads(torch_threads=n)
 
 
 def cached_generator(weights: str | os.PathLike | None = None) -> UNetGenerator:

@@ -164,3 +164,19 @@ def test_torch_form_of_the_separable_shifts_equals_the_opencv_form(rng, monkeypa
     got = build_cost_volumes_batched(views, values, disp, shift_method=shift, threads=1, plan=plan, **kw)
     for a, b in zip(got, expected):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5 * float(np.abs(b).max()))
+
+
+def test_the_cost_stage_restores_torch_and_opencv_thread_counts():
+    import cv2
+    import torch
+
+    views = np.random.default_rng(2).uniform(0.2, 0.8, (3, 3, 24, 24, 3)).astype(np.float32)
+    before = torch.get_num_threads(), cv2.getNumThreads()
+    try:
+        torch.set_num_threads(2)
+        cv2.setNumThreads(2)
+        build_cost_volumes_batched(views, None, np.linspace(-0.5, 0.5, 3), with_mu2=False, threads=2)
+        assert (torch.get_num_threads(), cv2.getNumThreads()) == (2, 2)
+    finally:
+        torch.set_num_threads(before[0])
+        cv2.setNumThreads(before[1])

@@ -220,10 +220,18 @@ def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple
     inner[border:-border, border:-border] = 1.0
     fits: list = [None] * len(offsets)
 
-    def view_field(du: int, dv: int, view_s: np.ndarray, wgt: np.ndarray,
-                   use_align: bool) -> tuple[np.ndarray, float, np.ndarray]:
+    def centre_lows(wgt: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """The weights' low-pass (+ eps) and the centre's weighted low-pass over it, for the
+        low-pass modes: fixed per view, shared by its passes (None for ``"gain"``)."""
+        if mode == "gain":
+            return None
+        w_low = _low_pass(wgt, sigma_s)[..., None] + eps
+        return w_low, _low_pass(ref * wgt[..., None], sigma_s) / w_low
+
+    def view_field(du: int, dv: int, view_s: np.ndarray, wgt: np.ndarray, use_align: bool,
+                   lows: tuple[np.ndarray, np.ndarray] | None) -> tuple[np.ndarray, float, np.ndarray]:
         """One pass on a small view: its log-gain field in the view's own frame, the fit's residual
-        RMS and the mean log ratio per channel."""
+        RMS and the mean log ratio per channel (``lows`` from :func:`centre_lows`)."""
         aligned = align_to_centre(view_s, coarse_s, du, dv, grid) if use_align else view_s
         if mode == "gain":
             ratio = ((aligned * wgt[..., None]).sum(axis=(0, 1)) + eps) / ((ref * wgt[..., None]).sum(axis=(0, 1)) + eps)
@@ -232,9 +240,8 @@ def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple
             residual = 0.0
         else:
             # low-pass of the weighted image over the low-pass of the weights: masked samples do not leak in
-            w_low = _low_pass(wgt, sigma_s)[..., None] + eps
+            w_low, centre_low = lows
             view_low = _low_pass(aligned * wgt[..., None], sigma_s) / w_low
-            centre_low = _low_pass(ref * wgt[..., None], sigma_s) / w_low
             log_map = np.log(np.maximum(view_low, eps)) - np.log(np.maximum(centre_low, eps))
             if mode in ("lowpass", "lowpass_naive"):
                 log_field = log_map
@@ -265,10 +272,11 @@ def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple
         view_w = small(weights[uc + du, vc + dv]) if weights is not None else np.ones((hs, ws), np.float32)
         wgt = (align_to_centre(view_w, coarse_s, du, dv, grid) if use_align else view_w) * ref_w * inner
         # the first pass's fit is the evidence; later passes correct the small view and add their fields
-        log_field, residual, log_ratio = view_field(du, dv, view_s, wgt, use_align)
+        lows = centre_lows(wgt)
+        log_field, residual, log_ratio = view_field(du, dv, view_s, wgt, use_align, lows)
         first_rms = float(np.sqrt(np.mean(log_field.astype(np.float64) ** 2)))
         for _ in range(passes - 1):
-            more, _, more_ratio = view_field(du, dv, view_s / np.exp(log_field), wgt, use_align)
+            more, _, more_ratio = view_field(du, dv, view_s / np.exp(log_field), wgt, use_align, lows)
             log_field = log_field + more
             log_ratio = log_ratio + more_ratio
         gain_s = np.exp(log_field)

@@ -112,12 +112,17 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_ablations:
         jobs += [(c, "ablation", name, o) for c in cases for name, o in ABLATIONS.items()]
     with tempfile.TemporaryDirectory() as tmp:
-        lightfields = {}
+        lightfields, finals = {}, {}  # finals: a configuration's final scores, run once (the stage runs hold some)
         for (seed, label, cfg), kind, name, overrides in tqdm(jobs, desc="detail"):
             key = (seed, label)
             if key not in lightfields:
                 lightfields[key] = _lightfield(cfg, Path(tmp) / f"{seed}-{label.replace(' ', '_')}")
-            result = stage_agreement(lightfields[key], cfg.spacing_m, overrides, stages=kind == "stages")
+            run_key = (key, tuple(sorted(overrides.items())))
+            if kind == "ablation" and run_key in finals:
+                result = {"final": finals[run_key]}
+            else:
+                result = stage_agreement(lightfields[key], cfg.spacing_m, overrides, stages=kind == "stages")
+                finals[run_key] = result["final"]
             data.append({"seed": seed, "parallax": label, "kind": kind, "config": name, "overrides": overrides,
                          "stages": result})
             if kind == "stages":

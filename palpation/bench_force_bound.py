@@ -81,14 +81,14 @@ def _load_time_s(repeat: int = 3) -> list[dict]:
     as the reference measured in the same run, with the former one (2 mm, at most 64 cells)."""
     from depth.estimation.heightfield import load_heightfield
     from palpation import local_wiener
-    from palpation.bench_force_choices import _setting
+    from unittest import mock
     from palpation.samples import sample_heightfield_path
     from palpation.surface import SurfaceParams, denoised_heights
 
     hf = load_heightfield(sample_heightfield_path())
     out = []
     for name, mm, cells in (("shipped", local_wiener.PATCH_MM, local_wiener.PATCH_CELLS_RANGE), ("former", 2.0, (8, 64))):
-        with _setting(local_wiener, "PATCH_MM", mm), _setting(local_wiener, "PATCH_CELLS_RANGE", cells):
+        with mock.patch.multiple(local_wiener, PATCH_MM=mm, PATCH_CELLS_RANGE=cells):
             cpu, wall = float("inf"), float("inf")
             for _ in range(repeat):
                 t, w = time.process_time(), time.perf_counter()

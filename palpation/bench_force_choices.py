@@ -19,7 +19,8 @@ are in ``bench_noise.md``.
 from __future__ import annotations
 
 import argparse
-from contextlib import contextmanager, nullcontext
+from contextlib import nullcontext
+from unittest import mock
 from pathlib import Path
 
 import numpy as np
@@ -30,17 +31,6 @@ SPACINGS_UM = (30.0, 80.0, 100.0)
 PATCHES_MM = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0)
 ACCELERATIONS_M_S2 = (0.25, 0.5, 1.0, 2.0, 8.0)
 TIPS_UM = (50.0, 150.0, 300.0)
-
-
-@contextmanager
-def _setting(module, name: str, value):
-    """``module.name = value`` for the duration of the block."""
-    old = getattr(module, name)
-    setattr(module, name, value)
-    try:
-        yield
-    finally:
-        setattr(module, name, old)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -66,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
              for t in TIPS_UM]
     rows = []
     for group, value, sp, options, setting in tqdm(jobs, desc="force choices"):
-        with _setting(*setting) if setting else nullcontext():
+        with mock.patch.object(*setting) if setting else nullcontext():
             m = run_case(surfaces[sp], noisy[sp], 10.0, seed=1, **options)
             row = {"choice": group, "value": value, "spacing_um": sp, "fidelity": m["fidelity"], "buzz_mn": m["buzz_mn"]}
             if group.startswith("Kalman"):

@@ -175,9 +175,9 @@ def run_benchmark(size: int = 160, seeds: Sequence[int] = (1, 2), variants: Sequ
     if size >= 48:  # the estimate leaves out a 16-px border
         transfer = {m: shift_transfer(lambda v, m=m: normalise_views(v, m, **(options if m != "identity" else {})), views)
                     for m in ("identity", "cgan", "fusion")}
-        if any(VARIANTS[v][1].get("normalise") == "cgan_shared" for v in variants):
-            transfer["cgan_shared (pairs)"] = shift_transfer(_shared_on_pairs(weights), views)
     shared = any(VARIANTS[v][1].get("normalise") == "cgan_shared" for v in variants)
+    if transfer is not None and shared:
+        transfer["cgan_shared (pairs)"] = shift_transfer(_shared_on_pairs(weights), views)
     texture = texture_kept(views, ("cgan", "fusion", "cgan_shared") if shared else ("cgan", "fusion"), weights=weights)
     return {"size_px": size, "seeds": list(seeds), "renderer": renderer, "weights": weights,
             "lights": {k: (LIGHTINGS[k] if renderer == "lightfield" else {"light": k}) for k in lights}, "rows": rows,

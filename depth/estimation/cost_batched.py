@@ -209,8 +209,11 @@ class _Context:
         # central differences of 3 x intensity = 6 x Eq. 8's half-difference gradients
         self.grad_clamp = 36.0 * self.tau2 if squared else 6.0 * self.tau2
         self.grad_scale = 1.0 / 36.0 if squared else 1.0 / 6.0
-        # Eq. 6 and Eq. 9; the SAD is summed over RGB (mean = sum / 3)
-        self.coef = {"sad": (1 - alpha_mu1) / 3.0, "g1": alpha_mu1, "ssd": 1 - alpha_mu2, "g2": alpha_mu2}
+        # Eq. 6 and Eq. 9's weights (the SAD summed over RGB: mean = sum / 3), folded: a pair's
+        # terms are summed as ``k_t T + k_g G`` with one of k_t, k_g equal to 1 (no multiply), and
+        # each volume is multiplied by its common factor once, at the end (:func:`fold_weights`)
+        self.scale1, self.k_sad, self.k_g1 = fold_weights((1 - alpha_mu1) / 3.0, alpha_mu1 * self.grad_scale)
+        self.scale2, self.k_ssd, self.k_g2 = fold_weights((1 - alpha_mu2) / 9.0, alpha_mu2 * self.grad_scale)
         self.f32 = f32
 
     def _tensor(self, array: np.ndarray):
@@ -340,9 +343,11 @@ class _Context:
 
         ``planes`` (B, Lb, C, H, W), ``lam`` (B, 1, 1, 1) or a float (a block of one view),
         ``fixed`` from :meth:`fixed_weights`, ``buf`` reused planes (a block of one pair).
-        Returns (cost1, cost2 or None, weight or None), each (B, Lb, H, W): the costs already
-        multiplied by the weight (the view's validity at ``l + Δl`` times ``fixed``), whose sum
-        over the views normalises them.  Channel 3 of the planes is 3 V (see :meth:`prepare`),
+        Returns (cost1, cost2 or None, weight or None, factor or None): the costs (B, Lb, H, W)
+        before Eq. 6 and 9's common factors (``scale1``, ``scale2``, applied to the summed
+        volumes), the weight (B, Lb, H, W; the view's validity at ``l + Δl`` times ``fixed``),
+        whose sum over the views normalises them, and the factor that multiplies each cost as it
+        is summed (the weight; for unweighted costs the view weights, broadcastable).  Channel 3 of the planes is 3 V (see :meth:`prepare`),
         so that the grey image's differences (sums of three channels) and V's share one scale:
         central differences of ``3 × intensity`` are 6x the half-difference gradients of
         Eq. 8, hence ``τ2`` becomes ``36 τ2`` (``6 τ2`` for absolute gradients) and the weights
@@ -360,22 +365,17 @@ class _Context:
         del grey
         sad = diff[:, :, :3].abs_()  # Eq. 7 x 3 (after the grey sum: abs_ is in place)
         cost1 = torch.add(sad[:, :, 0], sad[:, :, 1], out=None if buf is None else buf.cost1).add_(sad[:, :, 2])
-        cost1.clamp_(max=3.0 * self.tau1).mul_(self.coef["sad"])
-        cost1.add_(grads[:, :, -1], alpha=self.coef["g1"] * self.grad_scale)
+        _weighted_sum(cost1.clamp_(max=3.0 * self.tau1), self.k_sad, grads[:, :, -1], self.k_g1)
         cost2 = None
         if self.with_mu2:
-            cost2 = diff[:, :, 3].square_().clamp_(max=9.0 * self.tau_ssd).mul_(self.coef["ssd"] / 9.0)  # Eq. 10
-            cost2.add_(grads[:, :, 0], alpha=self.coef["g2"] * self.grad_scale)
+            cost2 = diff[:, :, 3].square_().clamp_(max=9.0 * self.tau_ssd)  # Eq. 10 x 9
+            _weighted_sum(cost2, self.k_ssd, grads[:, :, 0], self.k_g2)
         weight = None
         if self.weighted:
             weight = (torch.clamp(planes[:, :, -1], 0.0, 1.0, out=None if buf is None else buf.weight).mul_(fixed)
                       if self.has_validity else fixed.expand(b, lb, -1, -1))
-        if weight is not None or (not self.weighted and fixed is not None):
-            factor = weight if weight is not None else fixed  # view weights of unweighted costs
-            cost1.mul_(factor)
-            if cost2 is not None:
-                cost2.mul_(factor)
-        return cost1, cost2, weight
+        factor = weight if weight is not None else fixed  # view weights of unweighted costs (or None)
+        return cost1, cost2, weight, factor
 
 
 class _PairBuffers:
@@ -409,17 +409,44 @@ class _Accumulators:
         self.weight: dict[int, object] = {}
         self.cost2 = self._new() if with_mu2 else None
 
-    def add(self, half: int, labels: slice, cost1, cost2, weight) -> None:
+    def add(self, half: int, labels: slice, cost1, cost2, weight, factor) -> None:
+        """Sum a block's costs (B, Lb, H, W), each times ``factor`` (None: 1), and weights."""
         if half not in self.cost1:
             self.cost1[half] = self._new()
             if self.weighted:
                 self.weight[half] = self._new()
         one = cost1.shape[0] == 1  # a block of one view: no sum over the views to make
-        self.cost1[half][labels] += cost1[0] if one else cost1.sum(dim=0)
-        if cost2 is not None:
-            self.cost2[labels] += cost2[0] if one else cost2.sum(dim=0)
+        for acc, cost in ((self.cost1[half], cost1), (self.cost2, cost2)):
+            if cost is None:
+                continue
+            target = acc[labels]
+            if factor is None:
+                target += cost[0] if one else cost.sum(dim=0)
+            elif one:
+                target.addcmul_(cost[0], factor[0])  # the product and the sum in one pass
+            else:
+                target += (cost * factor).sum(dim=0)
         if weight is not None:
             self.weight[half][labels] += weight[0] if one else weight.sum(dim=0)
+
+
+def fold_weights(k_term: float, k_grad: float) -> tuple[float, float, float]:
+    """``(scale, k_t, k_g)`` with ``k_term T + k_grad G = scale (k_t T + k_g G)`` and one of
+    ``k_t``, ``k_g`` equal to 1 (both 0 when both weights are)."""
+    if k_term != 0.0:
+        return k_term, 1.0, k_grad / k_term
+    if k_grad != 0.0:
+        return k_grad, 0.0, 1.0
+    return 0.0, 0.0, 0.0
+
+
+def _weighted_sum(term, k_term: float, grad, k_grad: float):
+    """``term <- k_term term + k_grad grad`` in place (a factor of 1 costs no pass)."""
+    if k_term != 1.0:
+        term.mul_(k_term)
+    if k_grad != 0.0:
+        term.add_(grad, alpha=k_grad)
+    return term
 
 
 def _accumulate_block(ctx: _Context, block: list[tuple[int, int]], half: int, n_labels: int,
@@ -437,9 +464,9 @@ def _accumulate_block(ctx: _Context, block: list[tuple[int, int]], half: int, n_
         labels = slice(k0, min(k0 + labels_per_block, n_labels))
         planes = (ctx.shifted_separable(prepared, block, labels) if ctx.separable
                   else ctx.shifted(prepared, du, dv, labels, buffers))
-        cost1, cost2, weight = ctx.pair_costs(planes, lam, fixed, buffers)
+        cost1, cost2, weight, factor = ctx.pair_costs(planes, lam, fixed, buffers)
         del planes
-        acc.add(half, labels, cost1, cost2, weight)
+        acc.add(half, labels, cost1, cost2, weight, factor)
 
 
 def build_cost_volumes_batched(
@@ -541,6 +568,10 @@ def build_cost_volumes_batched(
                       if ctx.weighted else None)
             cost2 = sum(p.cost2 for p in parts) if with_mu2 else None
             del parts
+            for half in cost1:  # Eq. 6 and 9's common factors (see _Context)
+                cost1[half].mul_(ctx.scale1)
+            if cost2 is not None:
+                cost2.mul_(ctx.scale2)
             as_np = (lambda t: t.cpu().numpy())
             if split:
                 for key, half in (("a", 0), ("b", 1)):

@@ -122,11 +122,12 @@ class DepthConfig:
     # photometric invariance across views (ours, depth.estimation.photometric)
     photometric: str = "poly"  # flat-field mode; "none" = the published costs as they are
     photometric_sigma_px: float = 8.0  # low-pass of the gain fields
-    # ours, measured (assets/docs/depth.md, section 2): a quartic fitted twice (4, 2) takes vignetted views
-    # from 1.20x / 1.43x to 1.08x / 1.21x the equal case, but the lenslet case and the lighting ratios do
-    # not gain and the stage costs 2.4x its time, so the quadratic once stays the default
-    photometric_poly_degree: int = 2  # total degree of the "poly" mode's log-gain polynomial
-    photometric_passes: int = 1  # the flat-field repeated on its own output (2: the second pass on the first's output)
+    # ours, measured (assets/docs/depth.md, section 2): a quartic fitted twice takes vignetted views from
+    # 1.21x / 1.42x to 1.07x / 1.20x the equal case; its errors under grazing and flash light are the
+    # quadratic's (their ratios to diffuse light rise because the diffuse error falls); fitted on every
+    # second sample (photometric.FIT_STRIDE) it costs about 0.15 s more than the quadratic once at 380²
+    photometric_poly_degree: int | None = None  # total degree of the "poly" mode's log-gain polynomial (None: 4)
+    photometric_passes: int | None = None  # the flat-field repeated on its own output (None: 2; 1: once)
     sample_weights: bool = False  # saturated / black samples excluded per pixel and view (measured: off)
     specular_weights: bool = True  # and view-dependent highlights down-weighted
     exclude_bad_views: bool = True  # unusable views left out with a DepthWarning
@@ -268,14 +269,14 @@ class DepthConfig:
             raise DepthError(f"DepthConfig.shadow_dark_level must lie in (0, 1), got {self.shadow_dark_level!r}")
         if self.photometric not in FLAT_FIELD_MODES:
             raise DepthError(f"DepthConfig.photometric must be one of {FLAT_FIELD_MODES}, got {self.photometric!r}")
-        if self.photometric_passes < 1:
+        if self.photometric_passes is not None and self.photometric_passes < 1:
             raise DepthError(f"DepthConfig.photometric_passes must be >= 1, got {self.photometric_passes!r}")
-        if not 1 <= self.photometric_poly_degree <= 6:
+        if self.photometric_poly_degree is not None and not 1 <= self.photometric_poly_degree <= 6:
             raise DepthError(f"DepthConfig.photometric_poly_degree must lie in 1..6, got {self.photometric_poly_degree!r}")
-        if self.photometric != "poly" and self.photometric_poly_degree != 2:
+        if self.photometric != "poly" and self.photometric_poly_degree is not None:
             raise DepthError(f"DepthConfig.photometric_poly_degree applies to photometric='poly' only, "
                              f"not {self.photometric!r}")
-        if self.photometric == "none" and self.photometric_passes != 1:
+        if self.photometric == "none" and self.photometric_passes is not None:
             raise DepthError("DepthConfig.photometric_passes needs a flat-field, but photometric is 'none'")
         if self.subpixel_zncc_weight is not None and not 0.0 <= self.subpixel_zncc_weight <= 1.0:
             raise DepthError(f"DepthConfig.subpixel_zncc_weight must lie in [0, 1] or be None, "
@@ -293,7 +294,8 @@ class DepthConfig:
 
     #: Numeric fields that may also be None (their defaults are None).
     _OPTIONAL_NUMBERS = ("disp_min", "disp_max", "n_labels", "smooth_truncation", "subpixel_zncc_weight",
-                         "spacing_m", "depth_per_disparity_m", "bradley_window", "view_radius", "threads")
+                         "spacing_m", "depth_per_disparity_m", "bradley_window", "view_radius", "threads",
+                         "photometric_poly_degree", "photometric_passes")
 
     def _check_number_types(self) -> None:
         """Every numeric field holds a real number (an integer where its default is one): a string or
@@ -307,7 +309,8 @@ class DepthConfig:
                 continue
             if isinstance(default, bool) or not (optional or isinstance(default, (int, float))):
                 continue
-            integral = isinstance(default, int) or spec.name in ("n_labels", "bradley_window", "view_radius", "threads")
+            integral = isinstance(default, int) or spec.name in ("n_labels", "bradley_window", "view_radius", "threads",
+                                                                 "photometric_poly_degree", "photometric_passes")
             if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
                 kind = "an integer" if integral else "a number"
                 raise DepthError(f"DepthConfig.{spec.name} must be {kind}{' or None' if optional else ''}, "
@@ -447,6 +450,20 @@ class _StageTimer:
     def close(self) -> None:
         if self._started_tracing:
             tracemalloc.stop()
+
+
+#: The flat-field's defaults where the configuration leaves them None (DepthConfig's comments say why).
+DEFAULT_POLY_DEGREE = 4
+DEFAULT_FLAT_FIELD_PASSES = 2
+
+
+def flat_field_options(config: DepthConfig) -> dict[str, int]:
+    """``poly_degree`` and ``passes`` of :func:`depth.estimation.photometric.flat_field` for ``config``
+    (its values, or :data:`DEFAULT_POLY_DEGREE` and :data:`DEFAULT_FLAT_FIELD_PASSES` where None)."""
+    degree = config.photometric_poly_degree
+    passes = config.photometric_passes
+    return {"poly_degree": DEFAULT_POLY_DEGREE if degree is None else int(degree),
+            "passes": DEFAULT_FLAT_FIELD_PASSES if passes is None else int(passes)}
 
 
 def _threads(config: DepthConfig) -> int:
@@ -686,8 +703,7 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
     def photometric():
         sigma = max(noise_sigma(views), QUANTISATION_SIGMA)
         flat = flat_field(views, coarse_map, offsets, config.photometric, config.photometric_sigma_px, base_w,
-                          threads=_threads(config), poly_degree=config.photometric_poly_degree,
-                          passes=config.photometric_passes)
+                          threads=_threads(config), **flat_field_options(config))
         bad = bad_views(views, base_w, flat if config.photometric != "none" else None, offsets) \
             if config.exclude_bad_views else {}
         if (0, 0) in bad:

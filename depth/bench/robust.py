@@ -37,8 +37,8 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     # the CGAN's correction of the centre view applied to every view for matching, alone and with the guide
     "paper_normalise_cgan_shared": ("paper", {"normalise": "cgan_shared"}),
     "paper_chain_shared": ("paper", {"normalise": "cgan_shared", "guide": "cgan"}),
-    # the flat-field's log-gain polynomial and passes (the default: a quadratic, once)
-    "paper_flat_quartic_twice": ("paper", {"photometric_poly_degree": 4, "photometric_passes": 2}),
+    # the flat-field's log-gain polynomial and passes (the default: a quartic, twice)
+    "paper_flat_quadratic_once": ("paper", {"photometric_poly_degree": 2, "photometric_passes": 1}),
     "paper_flat_quadratic_twice": ("paper", {"photometric_poly_degree": 2, "photometric_passes": 2}),
     "paper_flat_quartic_once": ("paper", {"photometric_poly_degree": 4, "photometric_passes": 1}),
 }

@@ -137,6 +137,12 @@ def align_to_centre(image: np.ndarray, disparity: np.ndarray, du: int, dv: int,
                      borderMode=cv2.BORDER_REFLECT_101)
 
 
+#: The ``"poly"`` fit samples every this many pixels of the small (area-downsampled) log-ratio
+#: map in each axis: the map is low-passed at ``sigma_px`` (2 small px), so a quarter of its samples
+#: carry its information for a polynomial of low degree; the fit's time falls by about 4.
+FIT_STRIDE = 2
+
+
 def _low_pass(image: np.ndarray, sigma_px: float) -> np.ndarray:
     return cv2.GaussianBlur(image, (0, 0), sigma_px, borderType=cv2.BORDER_REFLECT)
 
@@ -214,7 +220,7 @@ def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple
     ref_w = small(weights[uc, vc]) if weights is not None else np.ones((hs, ws), np.float32)
     coarse_s = small(coarse) / np.float32(factor) if coarse is not None else None
     grid = np.meshgrid(np.arange(ws, dtype=np.float32), np.arange(hs, dtype=np.float32))
-    basis, full_basis, sub = _poly_basis(hs, ws, 1, poly_degree)
+    basis, full_basis, sub = _poly_basis(hs, ws, FIT_STRIDE, poly_degree)
     border = max(1, int(min(hs, ws) * 0.05))
     inner = np.zeros((hs, ws), np.float32)
     inner[border:-border, border:-border] = 1.0
@@ -248,12 +254,12 @@ def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple
                 log_ratio = log_map[border:-border, border:-border].reshape(-1, 3).mean(axis=0)
                 residual = 0.0
             else:
-                fit_w = (wgt * np.minimum(w_low[..., 0] / (1 + eps), 1.0)).ravel()
+                fit_w = (wgt * np.minimum(w_low[..., 0] / (1 + eps), 1.0))[sub].ravel()
                 log_field = np.empty_like(view_s)
                 rms = []
                 log_ratio = np.zeros(3)
                 for ch in range(3):
-                    coef, resid = _robust_fit(basis, log_map[..., ch].ravel().astype(np.float64), fit_w)
+                    coef, resid = _robust_fit(basis, log_map[..., ch][sub].ravel().astype(np.float64), fit_w)
                     log_field[..., ch] = np.tensordot(coef.astype(np.float32), full_basis, axes=1)
                     log_ratio[ch] = coef[0]
                     rms.append(resid)

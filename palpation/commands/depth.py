@@ -43,10 +43,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--photometric", choices=("none", "gain", "lowpass", "lowpass_naive", "poly"), default=None,
                         help="flat-fielding of the views against the centre (default: the method's; paper: poly)")
     parser.add_argument("--photometric-degree", type=int, default=None,
-                        help="total degree of the flat-field's log-gain polynomial (default 2; 4 with "
-                             "--photometric-passes 2 follows vignetting left in the views better, at 2.4x the stage's time)")
+                        help="total degree of the flat-field's log-gain polynomial (default 4; 2 is the "
+                             "round-4 quadratic, which follows a lenslet camera's moving falloff less well)")
     parser.add_argument("--photometric-passes", type=int, default=None,
-                        help="flat-field passes, each on the previous one's output (default 1)")
+                        help="flat-field passes, each on the previous one's output (default 2)")
     parser.add_argument("--zncc-weight", type=float, default=None,
                         help="share of the ZNCC term in C_mu, 0..1 (default: the method's; paper 0.85, baselines 0)")
     parser.add_argument("--hole-fill", choices=("raise", "symmetric", "confidence"), default=None,

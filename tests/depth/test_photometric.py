@@ -85,6 +85,11 @@ def test_second_pass_and_higher_degree_follow_a_steep_moving_cos4_falloff(rng):
     for bad in ({"photometric_poly_degree": 9}, {"photometric_passes": 0}, {"photometric_passes": 1.5}):
         with pytest.raises(DepthError, match=next(iter(bad))):
             preset("paper", **bad)
+    from depth.pipeline import flat_field_options
+
+    assert flat_field_options(preset("paper")) == {"poly_degree": 4, "passes": 2}  # the measured default
+    assert flat_field_options(preset("paper", photometric_poly_degree=2, photometric_passes=1)) == {
+        "poly_degree": 2, "passes": 1}
     whole = preset("paper", photometric_poly_degree=4.0, photometric_passes=2.0)  # integral floats become ints
     assert (whole.photometric_poly_degree, whole.photometric_passes) == (4, 2)
     assert isinstance(whole.photometric_passes, int)

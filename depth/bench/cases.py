@@ -15,6 +15,10 @@ constant gain, corner views 25 % darker), ``vignetted`` (the lenslet camera's fa
 with the view, corner views about half as bright, ±5 % exposure per view), ``devignetted`` (the
 same divided by an imperfect white image: residue and amplified noise), ``lenslet`` (rendered
 through the raw hexagonal lenslet synthesiser and decoded: demosaicing, resampling).
+An oracle case, not in the default list: ``vignetted_true_gains`` - the ``vignetted`` views
+divided by their *true* gain fields (the camera's vignetting, exposure and white balance,
+recomputed from the scene's seed), as a perfect flat-field would leave them: what remains of the
+``vignetted`` case's excess over ``equal`` is the noise, amplified where the views were dark.
 Lights (camera ``vignetted``): ``diffuse``, ``grazing`` (cast shadows), ``flash`` (saturating
 sheen that moves between views), ``falloff`` (diffuse light of a near source, darker across).
 
@@ -32,14 +36,17 @@ import numpy as np
 
 from depth.estimation.metrics import disparity_metrics, wrinkle_depth_recovery, wrinkle_fidelity
 from depth.lightfield.model import LightField
-from depth.synthetic.camera import CameraModel
+from depth.synthetic.camera import CameraModel, view_vignetting
 from depth.synthetic.lightfield import SynthConfig, synthesize_lightfield
 from depth.synthetic.skin_model import SkinParameters
 
-__all__ = ["SETS", "CAMERA_CASES", "LIGHT_CASES", "scene_config", "make_scene", "scene_metrics"]
+__all__ = ["SETS", "CAMERA_CASES", "ORACLE_CASES", "LIGHT_CASES", "scene_config", "make_scene", "scene_metrics",
+           "true_view_gains"]
 
 SETS = {"tuned": (1, 2, 3), "held_out": (101, 102, 103)}
 CAMERA_CASES = ("equal", "gain", "vignetted", "devignetted", "lenslet")
+#: Cases that hand the pipeline something it would have to estimate: bounds, not benchmarks.
+ORACLE_CASES = ("vignetted_true_gains",)
 LIGHT_CASES = ("diffuse", "grazing", "flash", "falloff")
 #: Subsurface blur of the albedo in every scene (m): skin is translucent.
 SUBSURFACE_BLUR_M = {"tuned": 15e-6, "held_out": 20e-6}
@@ -81,9 +88,37 @@ def scene_config(which: str, seed: int, case: str = "equal", light: str = "diffu
                        subsurface_blur_m=SUBSURFACE_BLUR_M[which], **light_kw)
 
 
+def true_view_gains(config: SynthConfig) -> np.ndarray:
+    """The gain (U, V, H, W, 3) float64 that :func:`depth.synthetic.camera.apply_camera` gave each
+    view of ``config``'s light field: vignetting x exposure x white balance, the per-view random
+    numbers replayed in the renderer's order (not for lenslet-rendered scenes)."""
+    cam = config.camera
+    if cam.lenslet:
+        raise ValueError("true_view_gains: a lenslet-rendered scene's gains are the decoder's, not the camera's")
+    n, (h, w) = config.n_views, config.shape
+    centre = n // 2
+    rng = np.random.default_rng(np.random.SeedSequence([config.seed, 0x5EED]))  # as synthesize_lightfield
+    gains = np.empty((n, n, h, w, 3), np.float64)
+    for u in range(n):
+        for v in range(n):
+            exposure = cam.exposure * (1.0 + rng.uniform(-cam.exposure_jitter, cam.exposure_jitter))
+            balance = 1.0 + rng.uniform(-cam.white_balance_jitter, cam.white_balance_jitter, 3)
+            rng.standard_normal((h, w, 3))  # the view's noise
+            rng.uniform(-1.0, 1.0, 5)  # its devignetting residue
+            gains[u, v] = (exposure * view_vignetting(cam, n, (h, w), u - centre, v - centre))[..., None] * balance
+    return gains
+
+
 def make_scene(which: str, seed: int, case: str = "equal", light: str = "diffuse", size: int = 128,
                n_views: int = 9) -> LightField:
-    """Render one scene (see :func:`scene_config`)."""
+    """Render one scene (see :func:`scene_config`; ``case`` may also be one of :data:`ORACLE_CASES`)."""
+    if case == "vignetted_true_gains":
+        config = scene_config(which, seed, "vignetted", light, size, n_views)
+        lf = synthesize_lightfield(config)
+        # brought to the equal camera's brightness (its exposure, no vignetting), clipped at full scale
+        ratio = true_view_gains(scene_config(which, seed, "equal", light, size, n_views)) / true_view_gains(config)
+        views = np.clip(lf.views.astype(np.float64) * ratio, 0.0, 1.0).astype(np.float32)
+        return LightField(views=views, metadata=lf.metadata, ground_truth=lf.ground_truth)
     return synthesize_lightfield(scene_config(which, seed, case, light, size, n_views))
 
 

@@ -23,7 +23,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from depth.bench.cases import CAMERA_CASES, LIGHT_CASES, SETS, make_scene, scene_metrics
+from depth.bench.cases import CAMERA_CASES, LIGHT_CASES, ORACLE_CASES, SETS, make_scene, scene_metrics
 from depth.pipeline import estimate, preset
 from depth.report import markdown_table, write_report
 
@@ -192,10 +192,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robust-size", type=int, default=128, help="view size (px) of the scenes")
     parser.add_argument("--seeds-per-set", type=int, default=2, choices=(1, 2, 3))
     parser.add_argument("--sets", nargs="+", default=list(SETS), choices=list(SETS))
+    parser.add_argument("--cases", nargs="+", default=list(CAMERA_CASES), choices=[*CAMERA_CASES, *ORACLE_CASES],
+                        help="camera cases of `cases` (equal first: the others are reported against it)")
 
 
 def run_cases(args: argparse.Namespace, out_dir: Path) -> Path:
-    result = camera_benchmark(args.methods, CAMERA_CASES, args.sets, args.robust_size, args.seeds_per_set,
+    cases = list(getattr(args, "cases", CAMERA_CASES))
+    if "equal" not in cases:
+        raise SystemExit("depth.bench.robust cases: --cases needs 'equal' (the others are reported against it)")
+    result = camera_benchmark(args.methods, cases, args.sets, args.robust_size, args.seeds_per_set,
                               getattr(args, "quiet", False))
     path, _ = write_report(out_dir / "depth_cases.md", "Depth under camera effects (issue 10)",
                            _cases_markdown(result), result, command=getattr(args, "command", None))

@@ -80,3 +80,24 @@ def test_lytro_agreement_helpers_are_distinct():
     same = _agreement(a, a.copy(), border=5)
     assert same["spearman"] == pytest.approx(1.0) and same["median_abs_diff_px"] == 0.0 and same["identical"]
     assert _agreement_sentence("A against B", same).startswith("A against B")
+
+
+def test_true_view_gains_replay_the_renderers_vignetting_exposure_and_balance():
+    """Without noise, a vignetted view divided by its true gain is the equal camera's view over
+    its own gain (to 8-bit rounding); a wrong replay of the exposure jitter (±5 %) would show."""
+    from dataclasses import replace
+
+    from depth.bench.cases import scene_config, true_view_gains
+    from depth.synthetic.lightfield import synthesize_lightfield
+
+    configs = {}
+    for case in ("equal", "vignetted"):
+        config = scene_config("tuned", 1, case, "diffuse", size=32, n_views=5)
+        configs[case] = replace(config, camera=replace(config.camera, noise_gain=0.0, noise_floor=0.0,
+                                                       white_balance_jitter=0.03))
+    flat = {case: synthesize_lightfield(c).views.astype(np.float64) / true_view_gains(c) for case, c in configs.items()}
+    bright = flat["equal"] > 0.2  # 8-bit rounding is a small share of these values
+    rel = np.abs(flat["vignetted"] - flat["equal"])[bright] / flat["equal"][bright]
+    assert np.median(rel) < 0.01 and np.percentile(rel, 99) < 0.04
+    with pytest.raises(ValueError, match="lenslet"):
+        true_view_gains(scene_config("tuned", 1, "lenslet", size=32, n_views=5))

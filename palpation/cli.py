@@ -4,6 +4,9 @@
 ``palpation.commands.run``); ``palpate <command> ...`` runs one of :data:`COMMANDS`.
 Errors that come from the user's input (bad files, bad values, a missing device) are printed
 as one line, ``palpate: error: ...``, with exit status 2; ``--debug`` shows the traceback.
+Exit status: 0 done, 1 the servo loop stopped on a fault, 2 a user error, ``128 + N`` stopped by
+signal N -- 130 Ctrl-C (SIGINT), 143 SIGTERM, 129 SIGHUP -- after the force was zeroed, the
+device closed and the trace so far saved (:mod:`palpation.stop_signals`).
 """
 
 from __future__ import annotations
@@ -30,6 +33,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 RUN_MODULE = "run"
+#: The exit statuses, as the help says them.
+EXIT_STATUS_HELP = ("exit status: 0 done; 1 the servo loop stopped on a fault; 2 bad input; 130 Ctrl-C (SIGINT), "
+                    "143 SIGTERM, 129 SIGHUP: the session was stopped by that signal, force zeroed, device closed, "
+                    "trace so far saved")
 
 
 def _load(module: str):
@@ -46,7 +53,7 @@ def build_parser(argv: Sequence[str]) -> tuple[argparse.ArgumentParser, str]:
     """The parser for this command line and the module that runs it."""
     if argv and argv[0] in COMMANDS:
         module, help_text = COMMANDS[argv[0]]
-        parser = argparse.ArgumentParser(prog=f"palpate {argv[0]}", description=help_text)
+        parser = argparse.ArgumentParser(prog=f"palpate {argv[0]}", description=help_text, epilog=EXIT_STATUS_HELP)
     else:
         module = RUN_MODULE
         width = max(map(len, COMMANDS)) + 1
@@ -55,7 +62,7 @@ def build_parser(argv: Sequence[str]) -> tuple[argparse.ArgumentParser, str]:
             prog="palpate",
             description="Touch skin measured by a light-field camera: run the 1 kHz haptic loop "
                         "(--sim or --device URI), or one of the commands below.",
-            epilog=f"commands (palpate COMMAND --help):\n{listing}",
+            epilog=f"commands (palpate COMMAND --help):\n{listing}\n\n{EXIT_STATUS_HELP}",
             formatter_class=argparse.RawDescriptionHelpFormatter,
         )
     parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
@@ -69,17 +76,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser, module = build_parser(argv)
     args = parser.parse_args(argv[1:] if module != RUN_MODULE else argv)
     args.command_line = " ".join(["palpate", *map(shlex.quote, argv)])  # what a report says wrote it
-    try:
-        return int(_load(module).run(args) or 0)
-    except KeyboardInterrupt:
-        print("palpate: interrupted", file=sys.stderr)
-        return 130
-    except _user_errors() as exc:
-        if args.debug:
-            raise
-        message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        print(f"palpate: error: {message}", file=sys.stderr)
-        return 2
+    from palpation.stop_signals import exit_status, signals_end_session
+
+    with signals_end_session():  # SIGTERM / SIGHUP take Ctrl-C's path: force zeroed, device closed
+        try:
+            return int(_load(module).run(args) or 0)
+        except KeyboardInterrupt as exc:
+            status = exit_status(exc)
+            print("palpate: interrupted" if status == 130 else f"palpate: terminated by {exc}", file=sys.stderr)
+            return status
+        except _user_errors() as exc:
+            if args.debug:
+                raise
+            message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+            print(f"palpate: error: {message}", file=sys.stderr)
+            return 2
 
 
 if __name__ == "__main__":

@@ -204,13 +204,14 @@ def _gain(spec: _Spectrum, noise: NoiseSpectrum, mean_noise: NoiseSpectrum | Non
 
 
 def denoise_wiener(z: np.ndarray, noise: NoiseSpectrum | float | None = None,
-                   patch_cells: int | None = None) -> np.ndarray:
+                   patch_cells: int | None = None, progress=None) -> np.ndarray:
     """Wiener filter of a height map (float64, unit of ``z``).
 
     ``noise``: a :class:`NoiseSpectrum`, a white-noise standard deviation, or ``None`` for
     the spectral estimate of :func:`estimate_noise_spectrum`.  ``patch_cells``: the locally
     adaptive filter of :mod:`palpation.local_wiener` with patches of that side (cells);
-    ``None``: one Wiener filter for the whole map.
+    ``None``: one Wiener filter for the whole map.  ``progress``: a ``tqdm`` bar the locally
+    adaptive filter announces its steps to and advances (:func:`palpation.local_wiener.pass_steps`).
     """
     z = np.asarray(z, dtype=np.float64)
     if noise is None:
@@ -220,9 +221,10 @@ def denoise_wiener(z: np.ndarray, noise: NoiseSpectrum | float | None = None,
     if not noise.std_m > 0:
         return z.copy()
     if patch_cells is not None:
-        from palpation.local_wiener import denoise_local
+        from palpation.local_wiener import announce_steps, denoise_local, pass_steps
 
-        return denoise_local(z, noise.std_m, noise.correlation_cells, patch_cells)
+        announce_steps(progress, 2 * pass_steps(z.shape, patch_cells))
+        return denoise_local(z, noise.std_m, noise.correlation_cells, patch_cells, progress=progress)
     spec = _Spectrum(z)
     return spec.filtered(_gain(spec, noise))
 
@@ -247,7 +249,7 @@ def claim_scale(z: np.ndarray, z_std_m: np.ndarray) -> float:
 
 
 def denoise_with_std(z: np.ndarray, z_std_m: np.ndarray, correlation_cells: float | None = None,
-                     check_claim: bool = True, patch_cells: int | None = None) -> np.ndarray:
+                     check_claim: bool = True, patch_cells: int | None = None, progress=None) -> np.ndarray:
     """Locally stationary Wiener filter driven by each cell's 1σ uncertainty ``z_std_m``.
 
     ``correlation_cells``: the error's correlation length; ``None`` fits it to the spectrum
@@ -259,6 +261,8 @@ def denoise_with_std(z: np.ndarray, z_std_m: np.ndarray, correlation_cells: floa
     ``z_std_m = 0`` keeps its height exactly (only the levels some cell needs are evaluated).
     ``patch_cells``: each level filtered by the locally adaptive filter of
     :mod:`palpation.local_wiener` (patches of that side); ``None``: the global Wiener filter.
+    ``progress``: a ``tqdm`` bar; the locally adaptive filter's steps of every level needed are
+    announced to it at once, then advanced.
     """
     z = np.asarray(z, dtype=np.float64)
     std = np.asarray(z_std_m, dtype=np.float64)
@@ -280,14 +284,16 @@ def denoise_with_std(z: np.ndarray, z_std_m: np.ndarray, correlation_cells: floa
     lower = np.floor(position).astype(int)
     frac = position - lower
     needed = set(np.unique(lower).tolist()) | {k + 1 for k in np.unique(lower[frac > 0]).tolist()}
+    if patch_cells is not None:
+        from palpation.local_wiener import announce_steps, denoise_local, pass_steps
+
+        announce_steps(progress, 2 * pass_steps(z.shape, patch_cells) * len(needed - {0}))
 
     def filtered(k: int) -> np.ndarray:
         if k == 0 or k not in needed:
             return z
         if patch_cells is not None:
-            from palpation.local_wiener import denoise_local
-
-            return denoise_local(z, float(levels[k]), corr, patch_cells)
+            return denoise_local(z, float(levels[k]), corr, patch_cells, progress=progress)
         return spec.filtered(_gain(spec, NoiseSpectrum(float(levels[k]), corr), mean_noise))
 
     previous = z

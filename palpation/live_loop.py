@@ -41,10 +41,21 @@ from palpation.surface import SurfaceParams, touchable_heights
 from palpation.tissue import Tissue, TissueParams, build_tissue, tissue_from_option
 from palpation.trace import TraceRecorder, save_trace
 
-__all__ = ["LiveLoop", "DeviceTap", "STATIC_TO_KINETIC"]
+__all__ = ["LiveLoop", "DeviceTap", "STATIC_TO_KINETIC", "prepare_touchable"]
 
 #: mu_static / mu_kinetic kept when the viewer changes "friction" (RenderParams' defaults 0.35 / 0.25).
 STATIC_TO_KINETIC = RenderParams().mu_static / RenderParams().mu_kinetic
+
+
+def prepare_touchable(heightfield: Heightfield, progress: Any = None) -> np.ndarray:
+    """The live session's touchable heights (float64, metres; :func:`~palpation.surface.touchable_heights`
+    with the default :class:`~palpation.surface.SurfaceParams`, driven by ``z_std_m`` when the
+    heightfield has it): the slow part of a session's start, seconds to minutes on a large fine
+    map (``assets/docs/reports/surface_prepare.md``), so :class:`palpation.realtime.ServoProcess`
+    runs it before its start limit counts.  ``progress``: a ``tqdm`` bar
+    (:func:`palpation.surface.surface_progress`)."""
+    return touchable_heights(heightfield.z, heightfield.spacing_m, SurfaceParams(), heightfield.z_std_m, progress)
+
 
 
 class DeviceTap(HapticDevice):
@@ -87,7 +98,7 @@ class DeviceTap(HapticDevice):
 class LiveLoop:
     """One live session's servo loop (see the module docstring).  Build, then :meth:`attach`."""
 
-    def __init__(self, heightfield: Heightfield, spec: Any) -> None:
+    def __init__(self, heightfield: Heightfield, spec: Any, touchable: np.ndarray | None = None) -> None:
         self.heightfield = heightfield
         self.spec = spec
         self.scale = DEFAULT_SCALE if spec.scale is None else float(spec.scale)
@@ -101,7 +112,8 @@ class LiveLoop:
         self.messages: list[str] = []
         self._render = RenderParams()
         self._clock: RealTimeClock | None = None
-        self._bandlimited: np.ndarray | None = None
+        # the touchable heights when the caller prepared them (prepare_touchable), else built in place()
+        self._bandlimited: np.ndarray | None = None if touchable is None else np.asarray(touchable, dtype=np.float64)
         self.deadline: ForceDeadline | None = None
         self.events: list[SafetyEvent] = []
         self.tissue_params: TissueParams | None = tissue_from_option(getattr(spec, "tissue", None))
@@ -117,8 +129,7 @@ class LiveLoop:
         self.info = info
         self.scene = place_heightfield(self.heightfield, info, scale=self.scale, height_gain=self.height_gain)
         if self._bandlimited is None:  # the slow part (denoise + band-limit), once per session
-            self._bandlimited = touchable_heights(self.heightfield.z, self.heightfield.spacing_m, SurfaceParams(),
-                                                  self.heightfield.z_std_m)
+            self._bandlimited = prepare_touchable(self.heightfield)
         self.surface = build_surface(self.heightfield, self.scene, SurfaceParams(), bandlimited=self._bandlimited)
         # tabulated for this placement, again on a new height gain: about 1 ms for the default skin,
         # up to about 0.4 s with a file's inclusions the first time and some 15 ms on a new height gain

@@ -26,7 +26,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["denoise_local", "dct_basis", "patch_cells", "patch_stride", "coefficient_variance", "PATCH_MM", "HARD_THRESHOLD"]
+__all__ = ["denoise_local", "dct_basis", "patch_cells", "patch_stride", "coefficient_variance", "pass_steps",
+           "announce_steps", "PATCH_MM", "HARD_THRESHOLD"]
 
 #: Side of a patch on the skin, mm.  Chosen on the tuning surfaces only (``force_choices.md``:
 #: 1-4 mm at 30, 80 and 100 µm grids, 25 µm correlated error; and white / correlated error at
@@ -58,6 +59,24 @@ def patch_cells(spacing_m: tuple[float, float] | float) -> int:
 def patch_stride(n: int) -> int:
     """Stride between patches (cells): an eighth of the side, at least 2."""
     return max(2, n // 8)
+
+
+def pass_steps(shape: tuple[int, int], n: int) -> int:
+    """Progress steps of one sliding-window pass over a map of ``shape`` with patches of side
+    ``n`` (cells): its chunks of :data:`_CHUNK_ROWS` patch rows, each one ``progress.update(1)``
+    of :func:`denoise_local`.  0 where the map is too small to be filtered."""
+    n = int(min(n, min(shape)))
+    if n < 4:
+        return 0
+    rows = (int(shape[0]) + n) // patch_stride(n) + 1  # patch rows over the map padded by n a side
+    return -(-rows // _CHUNK_ROWS)
+
+
+def announce_steps(progress, steps: int) -> None:
+    """Add ``steps`` to the total of ``progress`` (a ``tqdm`` bar, or ``None``: nothing); the bar
+    shows it at its next update (no redraw here, so a bar with a ``delay`` stays hidden until then)."""
+    if progress is not None and steps:
+        progress.total = (progress.total or 0) + int(steps)
 
 
 def dct_basis(n: int) -> np.ndarray:
@@ -99,9 +118,10 @@ def _idct2(y: np.ndarray, basis: np.ndarray) -> np.ndarray:
     return fft.idctn(y, axes=(-2, -1), norm="ortho", workers=1)
 
 
-def _pass(padded: np.ndarray, n: int, step: int, gain_of, basis: np.ndarray) -> np.ndarray:
+def _pass(padded: np.ndarray, n: int, step: int, gain_of, basis: np.ndarray, progress=None) -> np.ndarray:
     """One sliding-window pass: each patch's DCT scaled by ``gain_of(coefficients, rows)``
-    (returns the scaled coefficients and the weights), inverted and averaged back."""
+    (returns the scaled coefficients and the weights), inverted and averaged back;
+    ``progress.update(1)`` after each chunk of patch rows."""
     from numpy.lib.stride_tricks import sliding_window_view
 
     windows = sliding_window_view(padded, (n, n))[::step, ::step]
@@ -125,11 +145,13 @@ def _pass(padded: np.ndarray, n: int, step: int, gain_of, basis: np.ndarray) -> 
         w4 = np.broadcast_to(w[:, :, None, None], blocks.shape)
         out += np.bincount(at, weights=(blocks * w4).ravel(), minlength=out.size)  # overlap-add
         weight += np.bincount(at, weights=w4.ravel(), minlength=out.size)
+        if progress is not None:
+            progress.update(1)
     return (out / np.maximum(weight, 1e-300)).reshape(height, width)
 
 
 def denoise_local(z: np.ndarray, std_m: float, correlation_cells: float, n: int,
-                  pilot: np.ndarray | None = None) -> np.ndarray:
+                  pilot: np.ndarray | None = None, progress=None) -> np.ndarray:
     """Two-stage sliding-window DCT Wiener filter of ``z`` (float64, unit of ``z``) for error of
     ``std_m`` rms correlated over ``correlation_cells`` (see the module docstring); ``n``: the
     patch side, cells (reduced to the map's smaller side).
@@ -137,7 +159,11 @@ def denoise_local(z: np.ndarray, std_m: float, correlation_cells: float, n: int,
     ``pilot``: a map (shape of ``z``) whose patches stand in for the first stage's estimate.
     Given the clean surface this is the *oracle* local Wiener filter (Dabov et al. 2007's
     "oracle" second step): an upper bound of what the filter could do with a perfect pilot,
-    for benchmarks only (``palpation.bench_force_bound``)."""
+    for benchmarks only (``palpation.bench_force_bound``).
+
+    ``progress``: a ``tqdm`` bar advanced once per chunk of patch rows (``2 x pass_steps``
+    steps, one pass with a ``pilot``); the caller announces them (:func:`announce_steps`), as it
+    knows how many calls it makes (minutes on a 2000 x 2000 map: ``reports/surface_prepare.md``)."""
     z = np.asarray(z, dtype=np.float64)
     n = int(min(n, min(z.shape)))
     if not std_m > 0 or n < 4:
@@ -154,7 +180,7 @@ def denoise_local(z: np.ndarray, std_m: float, correlation_cells: float, n: int,
         return coeffs * keep, 1.0 / np.maximum(keep.sum(axis=(2, 3)), 1)
 
     if pilot is None:
-        pilot = _pass(padded, n, step, hard, basis)
+        pilot = _pass(padded, n, step, hard, basis, progress)
     else:
         if np.shape(pilot) != z.shape:
             raise ValueError(f"denoise_local: pilot has shape {np.shape(pilot)}, z has {z.shape}")
@@ -169,5 +195,5 @@ def denoise_local(z: np.ndarray, std_m: float, correlation_cells: float, n: int,
         gain[:, :, 0, 0] = 1.0
         return coeffs * gain, 1.0 / np.maximum(np.sum(gain * gain, axis=(2, 3)), 1e-12)
 
-    out = _pass(padded, n, step, wiener, basis)
+    out = _pass(padded, n, step, wiener, basis, progress)
     return out[n:-n, n:-n]

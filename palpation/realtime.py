@@ -21,7 +21,10 @@ Shutdown from any side zeroes the force (each path has a test in
 
 * the viewer closes or the caller calls :meth:`ServoProcess.stop` -> stop event;
 * Ctrl-C: SIGINT reaches the whole foreground process group; the child's handler turns it
-  into a stop request, the parent's ``KeyboardInterrupt`` calls :meth:`stop`;
+  into a stop request, the parent's ``KeyboardInterrupt`` calls :meth:`stop`; SIGTERM and
+  SIGHUP likewise (the parent's through :mod:`palpation.stop_signals`), and a signal that
+  reached the child alone still ends the command with ``128 +`` its number
+  (:attr:`ServoResult.stop_signal`);
 * the parent dies (viewer crash): the child notices within ``PARENT_CHECK_TICKS`` ticks;
 * a device error or any exception in the loop: caught in the child, force zeroed, status
   ``FAULTED`` with the message, which :meth:`ServoProcess.stop` returns (and the viewer shows).
@@ -46,7 +49,7 @@ import signal
 import sys
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Iterator
 
@@ -73,6 +76,13 @@ PARENT_CHECK_TICKS = 50
 #: Parameter changes from the viewer are looked for every this many ticks (10 ms at 1 kHz).
 PARAMS_CHECK_TICKS = 10
 STATS_TICKS = 100
+#: Start limit, seconds: from spawning the servo process to its first tick (interpreter, imports,
+#: the spline of the prepared surface, opening the device).  The touchable surface is prepared
+#: before it counts (:meth:`ServoProcess.prepare`: minutes on a 2000 x 2000 map at 30 µm,
+#: ``assets/docs/reports/surface_prepare.md``).
+START_TIMEOUT_S = 20.0
+#: The start limit's clock (a name of its own, so that a test can move time without sleeping).
+_now = time.monotonic
 
 
 class ServoStartError(OSError):
@@ -93,7 +103,9 @@ class ServoSpec:
     ``tissue``: what lies under the surface, as ``palpate --tissue`` takes it (``rigid``,
     ``skin`` or a tissue file; :func:`palpation.tissue.tissue_from_option`), or the
     :class:`~palpation.tissue.TissueParams` the caller already parsed from it (so a file is
-    read once, by the process that checked it).
+    read once, by the process that checked it); ``touchable``: the touchable heights
+    (:func:`palpation.live_loop.prepare_touchable`) in shared memory, prepared by the parent
+    before the start limit counts (``None``: the servo process prepares them itself).
     """
 
     device_uri: str
@@ -113,6 +125,7 @@ class ServoSpec:
     heightfield_path: str | None = None
     fifo: bool = True
     tissue: str | TissueParams = "rigid"
+    touchable: tuple[str, tuple[int, ...], str] | None = None
 
 
 @dataclass
@@ -129,9 +142,16 @@ class ServoResult:
     messages: list[str] = field(default_factory=list)
 
     @property
+    def stop_signal(self) -> int | None:
+        """The signal (SIGINT, SIGTERM, SIGHUP) that stopped the servo process without a fault, else ``None``."""
+        from palpation.stop_signals import signal_number
+
+        return signal_number(self.stop_reason) if self.fault is None else None
+
+    @property
     def interrupted(self) -> bool:
         """Stopped by a SIGINT (Ctrl-C) that reached the servo process, without a fault."""
-        return self.fault is None and self.stop_reason == signal.Signals.SIGINT.name
+        return self.stop_signal == signal.SIGINT
 
 
 def lateness_summary(lateness_s: np.ndarray, bound_s: float = ON_TIME_BOUND_S) -> dict[str, float]:
@@ -241,7 +261,10 @@ class ServoProcess:
     def __init__(self, heightfield: Heightfield, device_uri: str = "mouse", *,
                  record_dir: str | Path | None = None, **spec_options: Any) -> None:
         self._ctx = mp.get_context("spawn")
+        self._heightfield = heightfield
         self._hf = SharedArray.create(np.asarray(heightfield.z, dtype=np.float32))
+        self._touchable: SharedArray | None = None
+        self.prepare_s: float | None = None
         self._live = SeqlockRecord(LIVE_STATE)
         self._pointer = SeqlockRecord(POINTER_STATE) if device_uri == "mouse" else None
         self.spec = ServoSpec(
@@ -267,27 +290,67 @@ class ServoProcess:
         """Process id of the servo process once started."""
         return None if self._process is None else self._process.pid
 
-    def start(self, timeout_s: float = 20.0) -> "ServoProcess":
-        """Start the process and wait until its first tick ran (or it failed to start).
+    def prepare(self, progress: bool = True, heights: np.ndarray | None = None) -> float:
+        """Prepare the touchable surface here, before the servo process starts (idempotent).
+
+        Denoising a large fine map takes seconds to minutes (``reports/surface_prepare.md``);
+        done here, it shows a progress bar (``progress``; after a second) and a Ctrl-C or
+        SIGTERM stops it, and the start limit only counts what the servo process itself does.
+        ``heights``: :func:`palpation.live_loop.prepare_touchable` of this heightfield when the
+        caller has it already (a benchmark).  Returns the seconds it took (also :attr:`prepare_s`).
+        """
+        if self._touchable is None:
+            from palpation.live_loop import prepare_touchable
+            from palpation.surface import surface_progress
+
+            hf = self._heightfield
+            t0 = time.perf_counter()
+            bar = surface_progress(hf.z.shape, hf.spacing_m) if progress and heights is None else None
+            try:
+                heights = prepare_touchable(hf, bar) if heights is None else np.asarray(heights, dtype=np.float64)
+            finally:
+                if bar is not None:
+                    bar.close()
+            self._touchable = SharedArray.create(heights)
+            self.spec = replace(self.spec, touchable=self._touchable.spec())
+            self.prepare_s = time.perf_counter() - t0
+        return float(self.prepare_s or 0.0)
+
+    def start(self, timeout_s: float | None = None) -> "ServoProcess":
+        """Prepare the surface (:meth:`prepare`), start the process and wait until its first tick
+        ran (or it failed to start), at most ``timeout_s`` (default :data:`START_TIMEOUT_S`)
+        after the process was spawned.
 
         Raises :class:`ServoStartError` (with the child's message) when the loop faulted
-        before running, e.g. the device could not be opened.
+        before running, e.g. the device could not be opened, or did not start in time (the
+        message names the map and what the time went on); a SIGINT / SIGTERM that stopped
+        the servo process before its first tick raises :class:`~palpation.stop_signals.SessionSignal`.
         """
+        timeout_s = START_TIMEOUT_S if timeout_s is None else float(timeout_s)
+        self.prepare()
         self._process = self._ctx.Process(target=_servo_main, name="palpate-servo",
                                           args=(self.spec, self._stop, self._params, self._results), daemon=True)
         with _main_module_hidden():
             self._process.start()
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
+        deadline = _now() + timeout_s
+        while _now() < deadline:
             state = self._live.read()
             if state["status"] == STATUS_RUNNING and state["tick"] > 0:
                 return self
             if state["status"] in (STATUS_FAULTED, STATUS_STOPPED) or not self._process.is_alive():
                 result = self.stop()
+                if result.stop_signal is not None:  # stopped by a signal while starting: not a start error
+                    from palpation.stop_signals import SessionSignal
+
+                    raise SessionSignal(result.stop_signal)
                 raise ServoStartError(f"servo loop did not start: {result.fault or result.stop_reason}")
             time.sleep(0.005)
+        shape = self._heightfield.z.shape
         self.stop()
-        raise ServoStartError(f"servo loop did not start within {timeout_s:g} s")
+        raise ServoStartError(
+            f"servo loop did not start within {timeout_s:g} s (heightfield {shape[0]}x{shape[1]} cells; its touchable "
+            f"surface was prepared before, in {self.prepare_s or 0.0:.1f} s; the time went on starting the servo "
+            f"process, the surface's spline and opening {self.spec.device_uri})")
 
     def read_state(self) -> dict[str, Any]:
         """The newest live state (see :data:`LIVE_STATE`); a servo process found dead by a
@@ -375,6 +438,8 @@ class ServoProcess:
             if self._process.is_alive():
                 self._process.kill()
                 self._process.join(timeout=2.0)
+        if result is None and self._process is None:  # stopped before it started (e.g. Ctrl-C while preparing)
+            result = ServoResult(stop_reason="not started")
         if result is None:
             code = None if self._process is None else self._process.exitcode
             self._check_crash()
@@ -386,7 +451,7 @@ class ServoProcess:
         return result
 
     def _release(self) -> None:
-        for rec in (self._live, self._pointer, self._hf):
+        for rec in (self._live, self._pointer, self._hf, self._touchable):
             if rec is not None:
                 rec.unlink()
         for q in (self._params, self._results):
@@ -408,7 +473,7 @@ class ServoProcess:
 # child side
 # ------------------------------------------------------------------------------------------
 class _StopRequest:
-    """Set by SIGINT / SIGTERM in the servo process: stop after the current tick."""
+    """Set by SIGINT / SIGTERM / SIGHUP in the servo process: stop after the current tick."""
 
     def __init__(self) -> None:
         self.reason = ""
@@ -454,12 +519,16 @@ def _sim_device(rest: str, loop: Any, duration_s: float | None):
 
 def _servo_main(spec: ServoSpec, stop_event: Any, params: Any, results: Any) -> None:
     """Entry point of the servo process."""
+    from palpation.stop_signals import STOP_SIGNALS
+
     stop_request = _StopRequest()
-    signal.signal(signal.SIGINT, stop_request)
-    signal.signal(signal.SIGTERM, stop_request)
+    for signum in (signal.SIGINT, *STOP_SIGNALS):
+        if signal.getsignal(signum) != signal.SIG_IGN:  # nohup's SIGHUP stays ignored
+            signal.signal(signum, stop_request)
     result = ServoResult()
     live = SeqlockRecord(LIVE_STATE, name=spec.live_name)
     hf_shared = SharedArray.attach(*spec.heightfield)
+    touchable = None if spec.touchable is None else SharedArray.attach(*spec.touchable)
     device = None
     loop = None
     t_start = time.perf_counter()
@@ -468,7 +537,7 @@ def _servo_main(spec: ServoSpec, stop_event: Any, params: Any, results: Any) -> 
         hf = Heightfield(np.array(hf_shared.array), spec.spacing_m, {"source": "shared memory"})
         from palpation.live_loop import LiveLoop
 
-        loop = LiveLoop(hf, spec)
+        loop = LiveLoop(hf, spec, touchable=None if touchable is None else np.array(touchable.array))
         device = _open_device(spec, loop)
         device.open()
         loop.attach(device)
@@ -507,6 +576,8 @@ def _servo_main(spec: ServoSpec, stop_event: Any, params: Any, results: Any) -> 
         results.put(result)
         live.close()
         hf_shared.close()
+        if touchable is not None:
+            touchable.close()
 
 
 def _run(loop: Any, spec: ServoSpec, live: SeqlockRecord, stop_event: Any, params: Any,

@@ -56,11 +56,14 @@ from palpation.params import non_negative, positive
 from palpation.tip import tip_surface
 
 __all__ = ["Surface", "SurfaceParams", "estimate_noise_std", "estimate_noise_spectrum", "denoise_wiener",
-           "touchable_heights", "bandlimited_heights", "skin_lowpass", "upsample_factor", "DEFAULT_TIP_RADIUS_M", "DENOISE_METHODS"]
+           "touchable_heights", "bandlimited_heights", "skin_lowpass", "upsample_factor", "surface_progress",
+           "DEFAULT_TIP_RADIUS_M", "DENOISE_METHODS"]
 
 DENOISE_METHODS = ("wiener", "spectral", "global", "white", "none")
 #: Default tip radius on the skin, metres (see ``assets/docs/force_quality.md`` for the choice).
 DEFAULT_TIP_RADIUS_M = 50e-6
+#: :func:`surface_progress` shows its bar once the preparation has taken this long, seconds.
+PROGRESS_DELAY_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -93,18 +96,20 @@ class SurfaceParams:
 
 
 def denoised_heights(z: np.ndarray, params: SurfaceParams, z_std_m: np.ndarray | None,
-                     spacing_m: tuple[float, float]) -> np.ndarray:
+                     spacing_m: tuple[float, float], progress=None) -> np.ndarray:
     """``z`` (metres) after the noise rejection ``params.denoise`` (float64, metres).
 
     ``spacing_m`` (dy, dx), metres: the grid's spacing, which sets the locally adaptive
-    filter's patch on the skin (:func:`palpation.local_wiener.patch_cells`).
+    filter's patch on the skin (:func:`palpation.local_wiener.patch_cells`).  ``progress``: a
+    ``tqdm`` bar the locally adaptive filter reports to (the slow part on a large fine map).
     """
     out = np.asarray(z, dtype=np.float64)
     patch = patch_cells(spacing_m)
     if params.denoise in ("wiener", "global") and z_std_m is not None:
-        return denoise_with_std(out, z_std_m, patch_cells=patch if params.denoise == "wiener" else None)
+        return denoise_with_std(out, z_std_m, patch_cells=patch if params.denoise == "wiener" else None,
+                                progress=progress)
     if params.denoise in ("wiener", "spectral"):
-        return denoise_wiener(out, patch_cells=patch)
+        return denoise_wiener(out, patch_cells=patch, progress=progress)
     if params.denoise == "global":
         return denoise_wiener(out)
     if params.denoise == "white":
@@ -113,19 +118,31 @@ def denoised_heights(z: np.ndarray, params: SurfaceParams, z_std_m: np.ndarray |
 
 
 def touchable_heights(z: np.ndarray, spacing_m: tuple[float, float], params: SurfaceParams,
-                      z_std_m: np.ndarray | None = None) -> np.ndarray:
+                      z_std_m: np.ndarray | None = None, progress=None) -> np.ndarray:
     """The touchable height map (float64, metres): denoised, the tip's surface over it, band-limited.
 
     With a band limit the map is resampled :func:`upsample_factor` times finer over the same
     extent (``(H - 1) k + 1`` rows); :func:`palpation.scene.build_surface` infers the spacing.
 
     ``z_std_m``: the heightfield's per-cell 1σ uncertainty (metres) when it has one.
+    ``progress``: a ``tqdm`` bar for the denoising, which takes nearly all the time on a large
+    fine map (``assets/docs/reports/surface_prepare.md``).
     """
-    out = tip_surface(denoised_heights(z, params, z_std_m, spacing_m), spacing_m, params.tip_radius_m)
+    out = tip_surface(denoised_heights(z, params, z_std_m, spacing_m, progress), spacing_m, params.tip_radius_m)
     if params.passband_cyc_per_mm is not None:
         out = skin_lowpass(out, spacing_m, params.passband_cyc_per_mm,
                            upsample_factor(spacing_m, params.passband_cyc_per_mm))
     return out
+
+
+def surface_progress(shape: tuple[int, ...], spacing_m: tuple[float, float]):
+    """A ``tqdm`` bar on stderr for :func:`touchable_heights` of a map of ``shape`` cells at ``spacing_m``
+    (metres); it appears only after :data:`PROGRESS_DELAY_S`, so a small map prints nothing, and only
+    when stderr is a terminal (a log or a test's captured output gets no carriage-return lines)."""
+    from tqdm import tqdm
+
+    return tqdm(total=0, desc=f"touchable surface {shape[0]}x{shape[1]} cells at {spacing_m[0] * 1e6:g} µm",
+                unit="step", delay=PROGRESS_DELAY_S, mininterval=1.0, leave=False, disable=None)
 
 
 #: Former name of :func:`touchable_heights`.

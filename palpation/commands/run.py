@@ -148,7 +148,7 @@ def build_session(args: argparse.Namespace) -> dict:
     from palpation.samples import sample_heightfield_path
     from palpation.scene import DEFAULT_HEIGHT_GAIN, DEFAULT_SCALE, build_surface, place_heightfield
     from palpation.simulate import stroke_device
-    from palpation.surface import SurfaceParams
+    from palpation.surface import SurfaceParams, surface_progress, touchable_heights
 
     from palpation.simulate import place_tissue
     from palpation.tissue import build_tissue
@@ -176,7 +176,9 @@ def build_session(args: argparse.Namespace) -> dict:
         scene = place_heightfield(hf, info, scale=opts.scale or DEFAULT_SCALE,
                                   height_gain=opts.height_gain or DEFAULT_HEIGHT_GAIN)
         surface_params = SurfaceParams(tip_radius_m=opts.tip_radius_um * 1e-6, denoise=args.denoise)
-        surface = build_surface(hf, scene, surface_params)
+        with surface_progress(hf.z.shape, hf.spacing_m) as bar:  # minutes on a large fine map: say so
+            touchable = touchable_heights(hf.z, hf.spacing_m, surface_params, hf.z_std_m, progress=bar)
+        surface = build_surface(hf, scene, surface_params, bandlimited=touchable)
         params = RenderParams(stiffness_n_per_m=opts.stiffness_n_per_mm * 1e3, damping_n_s_per_m=opts.damping_n_s_per_m,
                               mu_static=opts.mu_static, mu_kinetic=opts.mu_kinetic)
         with warnings.catch_warnings():
@@ -239,7 +241,7 @@ def run(args: argparse.Namespace) -> int:
         "seed": args.seed, "stroke": args.stroke, "speed_mm_s": args.speed_mm_s, "force_n": args.force_n,
         "realtime": realtime, "tissue": args.tissue, "at_mm": args.at,
     })
-    interrupted = False
+    interrupted: KeyboardInterrupt | None = None  # Ctrl-C, or SIGTERM / SIGHUP (palpation.stop_signals)
     with device:
         with warnings.catch_warnings():  # already reported above, once
             warnings.simplefilter("ignore", PassivityWarning)
@@ -248,8 +250,8 @@ def run(args: argparse.Namespace) -> int:
         clock = RealTimeClock(period) if realtime else SimulatedClock(period)
         try:
             result = loop.run(clock, duration_s=session["duration_s"])
-        except KeyboardInterrupt:
-            interrupted = True
+        except KeyboardInterrupt as exc:  # the loop has zeroed the device; `with device` closes it
+            interrupted = exc
             result = None
     trace = recorder.trace()
     hf = session["heightfield"]
@@ -259,7 +261,8 @@ def run(args: argparse.Namespace) -> int:
     summary.update({
         "ticks": len(trace),
         "fault": loop.fault,
-        "interrupted": interrupted,
+        "interrupted": interrupted is not None,
+        "stop_signal": None if interrupted is None else str(getattr(interrupted, "name", "SIGINT")),
         "safety_trips": loop.safety.trips,
         "watchdog_trips": loop.watchdog_trips,
         "deadline_trips": loop.deadline_trips,
@@ -278,8 +281,8 @@ def run(args: argparse.Namespace) -> int:
     with atomic_write(out_dir / "summary.json", "w") as fh:
         json.dump(summary, fh, indent=2, sort_keys=True, default=str)
     _print_summary(summary, out_dir)
-    if interrupted:
-        raise KeyboardInterrupt
+    if interrupted is not None:
+        raise interrupted  # palpate's exit status says which signal: 130, 143, 129
     return 1 if loop.fault else 0
 
 

@@ -11,6 +11,11 @@ Sources of the state shown:
 ``palpate --sim``).  ``--screenshot out.png`` renders offscreen (no display needed): it runs
 the session for ``--screenshot-after-s`` seconds (the mouse stylus pressing at the centre of
 the view), draws, and writes the last frame.
+
+Exit status: 0 when the window closed or ``--duration-s`` ran out, 1 when the servo loop stopped
+on a fault, 130 / 143 / 129 when a SIGINT / SIGTERM / SIGHUP stopped the session -- delivered to
+the command, to its whole process group or to the servo process alone (force zeroed, device
+closed, the trace of ``--record`` saved in every case).
 """
 
 from __future__ import annotations
@@ -199,10 +204,13 @@ def run(args: argparse.Namespace) -> int:
         if window is not None:
             window.close()
     result = servo.result if servo is not None else None
-    if result is not None and result.interrupted:
-        # Ctrl-C reaches the whole process group; when the servo process takes it first and the
-        # viewer closes on its end, the command still ends as an interrupted one (exit 130)
-        raise KeyboardInterrupt
+    if result is not None and result.stop_signal is not None:
+        # Ctrl-C reaches the whole process group, a SIGTERM may reach the servo process alone; when
+        # it stops on one and the viewer closes on its end, the command still ends as stopped by
+        # that signal (exit 130 SIGINT, 143 SIGTERM, 129 SIGHUP), not as a finished session
+        from palpation.stop_signals import SessionSignal
+
+        raise SessionSignal(result.stop_signal)
     return 1 if (result is not None and result.fault) else 0
 
 

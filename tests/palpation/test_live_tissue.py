@@ -99,3 +99,23 @@ def test_palpate_view_refuses_a_bad_tissue_file_before_anything_starts(tmp_path,
     err = capsys.readouterr().err
     assert err.startswith("palpate: error:") and "tissue file" in err and "Traceback" not in err
     assert not (tmp_path / "shot.png").exists()
+
+
+def test_a_live_loop_given_its_touchable_heights_does_not_prepare_them_again(monkeypatch):
+    """The servo process takes the surface the parent prepared before the start limit counted."""
+    import palpation.live_loop
+    from palpation.live_loop import prepare_touchable
+
+    hf = Heightfield(generate_skin((48, 48), 80e-6, seed=2).height_m, (80e-6, 80e-6))
+    prepared = prepare_touchable(hf)
+
+    def refuse(*_args, **_kwargs):
+        raise AssertionError("prepared again in the servo process")
+
+    monkeypatch.setattr(palpation.live_loop, "prepare_touchable", refuse)
+    spec = ServoSpec(device_uri="held", heightfield=("unused", hf.z.shape, "float32"), spacing_m=hf.spacing_m,
+                     live_name="unused")
+    loop = LiveLoop(hf, spec, touchable=prepared)
+    loop.place(load_profile("sim"))
+    expected = prepared * loop.scene.z_scale + loop.scene.origin_m[2]
+    assert np.array_equal(loop.surface.heights, expected)

@@ -71,3 +71,26 @@ def test_the_patch_is_set_on_the_skin_not_in_cells():
 
     for spacing_m in (30e-6, 40e-6, 80e-6, 100e-6):
         assert abs(patch_cells(spacing_m) * spacing_m * 1e3 - PATCH_MM) <= 2 * spacing_m * 1e3
+
+
+def test_the_progress_bar_is_told_every_step_it_is_advanced_by():
+    """A live session's surface shows a progress bar (minutes on a large fine map): the steps announced
+    up front are exactly the steps done, with and without z_std_m, and the result is unchanged."""
+    from palpation.surface import SurfaceParams, touchable_heights
+
+    class Bar:
+        def __init__(self):
+            self.total, self.done = 0, 0
+
+        def update(self, n=1):
+            self.done += n
+            assert self.done <= self.total  # announced before they are done
+
+    furrow, noisy = _furrow_and_noise(64)
+    std = np.full(noisy.shape, 10e-6, np.float32)
+    std[:, :30] = 2e-6  # two levels of the uncertainty ladder and their neighbours
+    for z_std_m in (None, std):
+        bar = Bar()
+        out = touchable_heights(noisy, (80e-6, 80e-6), SurfaceParams(), z_std_m, progress=bar)
+        assert bar.done == bar.total > 0
+        assert np.array_equal(out, touchable_heights(noisy, (80e-6, 80e-6), SurfaceParams(), z_std_m))

@@ -42,3 +42,17 @@ def test_bench_devices_refuses_an_unknown_protocol(capsys):
 
     assert main(["bench-devices", "--protocols", "usb"]) == 2
     assert "--protocols: unknown protocol(s) usb" in capsys.readouterr().err
+
+
+def test_bench_surface_writes_its_report(tmp_path, capsys):
+    from palpation.bench_surface import main
+
+    report = tmp_path / "surface.md"
+    assert main(["--sizes", "40", "--report", str(report)]) == 0
+    text, data = _check(report, "Surface preparation before a live session's first tick",
+                        "python -m palpation.bench_surface --sizes 40")
+    rows = data["rows"]
+    assert [(r["cells"], r["z_std_m"]) for r in rows] == [(40, False), (40, True)]
+    assert all(r["prepare_s"] > 0 and r["steps_done"] == r["progress_steps"] > 0 for r in rows)
+    assert rows[0]["servo_start_s"] > 0 and rows[1]["servo_start_s"] is None
+    assert "| 40x40 |" in text and report.with_suffix(".png").is_file()

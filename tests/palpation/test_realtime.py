@@ -130,14 +130,83 @@ def test_fault_in_the_loop_zeroes_force_and_reports(hf, probe, mode, kind):
     assert probe.read()["closed"] == 1.0
 
 
-def test_ctrl_c_in_the_servo_process_zeroes_force(hf, probe):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_or_sigterm_in_the_servo_process_zeroes_force_and_closes_the_device(hf, probe, signum):
     servo = _servo(hf, probe).start()
     assert _wait(lambda: probe.read()["nonzero_writes"] > 10)
-    os.kill(servo.pid, signal.SIGINT)
+    os.kill(servo.pid, signum)
     assert _wait(lambda: not servo.is_alive())
     result = servo.stop()
-    assert result.fault is None and result.stop_reason == "SIGINT"
+    assert result.fault is None and result.stop_reason == signal.Signals(signum).name
+    assert result.stop_signal == signum and result.interrupted == (signum == signal.SIGINT)
     assert np.array_equal(probe.read()["force_n"], np.zeros(3))
+    assert probe.read()["closed"] == 1.0
+
+
+def test_the_surface_is_prepared_before_the_start_limit_counts(hf, probe, monkeypatch):
+    """A preparation that takes far longer than the start limit (1000 s on a moved clock) must not
+    make the start fail: the limit counts only the servo process's own start."""
+    import palpation.live_loop
+    import palpation.realtime
+    from palpation.surface import SurfaceParams, touchable_heights
+
+    offset = [0.0]
+    real_now, real_prepare = palpation.realtime._now, palpation.live_loop.prepare_touchable
+    calls = []
+
+    def slow_prepare(heightfield, progress=None):
+        calls.append(heightfield.z.shape)
+        offset[0] += 1000.0  # a 1000 s preparation, without waiting for it
+        return real_prepare(heightfield, progress)
+
+    monkeypatch.setattr(palpation.realtime, "_now", lambda: real_now() + offset[0])
+    monkeypatch.setattr(palpation.live_loop, "prepare_touchable", slow_prepare)
+    std = np.full(hf.z.shape, 4e-6, np.float32)
+    std[:, :24] = 0.0  # the left half says it is clean
+    uncertain = Heightfield(hf.z, hf.spacing_m, z_std_m=std)
+    servo = _servo(uncertain, probe)
+    try:
+        servo.start(timeout_s=palpation.realtime.START_TIMEOUT_S)
+        assert calls == [hf.z.shape]  # in this process, once: the servo process took the prepared surface
+        prepared = palpation.realtime.SharedArray.attach(*servo.spec.touchable)
+        # the live session's surface is driven by the map's z_std_m (the servo process used to drop it)
+        expected = touchable_heights(hf.z, hf.spacing_m, SurfaceParams(), std)
+        assert np.array_equal(prepared.array, expected)
+        assert not np.array_equal(expected, touchable_heights(hf.z, hf.spacing_m, SurfaceParams()))
+        prepared.close()
+    finally:
+        result = servo.stop()
+    assert result.fault is None and result.ticks > 0
+
+
+def test_a_start_past_the_limit_is_one_clear_error_naming_the_map(hf, probe, monkeypatch):
+    import palpation.realtime
+
+    monkeypatch.setattr(palpation.realtime, "START_TIMEOUT_S", 1e-3)  # shrunk: no servo process starts in 1 ms
+    servo = _servo(hf, probe)
+    with pytest.raises(ServoStartError) as err:
+        servo.start()
+    message = str(err.value)
+    assert "\n" not in message and "within 0.001 s" in message and "heightfield 48x48 cells" in message
+    assert "prepared before, in" in message
+    assert servo.result is not None and not servo._process.is_alive()  # stopped, shared memory freed
+    assert probe.read()["writes"] == 0 or np.array_equal(probe.read()["force_n"], np.zeros(3))
+
+
+def test_ctrl_c_while_preparing_stops_before_any_process_starts(hf, probe, monkeypatch):
+    import palpation.live_loop
+
+    def interrupted(heightfield, progress=None):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(palpation.live_loop, "prepare_touchable", interrupted)
+    servo = _servo(hf, probe)
+    with pytest.raises(KeyboardInterrupt):
+        servo.start()
+    assert servo.pid is None
+    result = servo.stop()
+    assert result.fault is None and result.stop_reason == "not started"
+    assert probe.read()["open"] == 0.0
 
 
 def test_dead_parent_stops_the_loop_with_zero_force(hf, probe):

@@ -104,16 +104,22 @@ def test_bundled_sample_is_a_valid_heightfield_of_the_right_size_class(tmp_path)
     assert sample_heightfield_path().stat().st_size < 1_000_000
 
 
-def test_ctrl_c_saves_the_trace_so_far_and_leaves_zero_force(small_hf, tmp_path, monkeypatch, capsys):
+@pytest.mark.parametrize("signal_name,status,said", [("SIGINT", 130, "palpate: interrupted"),
+                                                     ("SIGTERM", 143, "palpate: terminated by SIGTERM")])
+def test_ctrl_c_or_sigterm_saves_the_trace_so_far_and_leaves_zero_force(small_hf, tmp_path, monkeypatch, capsys,
+                                                                        signal_name, status, said):
+    import signal
+
     from palpation import servo
+    from palpation.stop_signals import SessionSignal
 
     real_step = servo.ServoLoop.step
     calls = {"n": 0}
 
     def step(self, *args):
         calls["n"] += 1
-        if calls["n"] == 1200:
-            raise KeyboardInterrupt
+        if calls["n"] == 1200:  # what Ctrl-C, or palpation.stop_signals' SIGTERM handler, raises mid-tick
+            raise KeyboardInterrupt if signal_name == "SIGINT" else SessionSignal(signal.SIGTERM)
         return real_step(self, *args)
 
     monkeypatch.setattr(servo.ServoLoop, "step", step)
@@ -124,10 +130,11 @@ def test_ctrl_c_saves_the_trace_so_far_and_leaves_zero_force(small_hf, tmp_path,
     real_zero = sim.SimulatedStylus.zero
     monkeypatch.setattr(sim.SimulatedStylus, "write_force", lambda self, f: (written.append(np.array(f)), real_write(self, f)))
     monkeypatch.setattr(sim.SimulatedStylus, "zero", lambda self: (written.append(np.zeros(3)), real_zero(self)))
-    assert main(["--sim", "--heightfield", str(small_hf), "--out", str(tmp_path), "--no-plot"]) == 130
-    assert "interrupted" in capsys.readouterr().err
+    assert main(["--sim", "--heightfield", str(small_hf), "--out", str(tmp_path), "--no-plot"]) == status
+    assert said in capsys.readouterr().err
     assert len(load_trace(tmp_path / "trace.npz")) == 1199
-    assert json.loads((tmp_path / "summary.json").read_text())["interrupted"] is True
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["interrupted"] is True and summary["stop_signal"] == signal_name
     assert np.abs(written[-2]).max() > 0.3 and np.all(written[-1] == 0.0)  # in contact, then zeroed
 
 

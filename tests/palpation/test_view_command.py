@@ -234,3 +234,75 @@ def test_ctrl_c_that_only_the_servo_process_takes_still_ends_the_command_as_inte
     assert "servo loop stopped (SIGINT)" in out
     assert proc.returncode == 130, err
     assert "palpate: interrupted" in err
+
+
+def _servo_pid(pid: int) -> int | None:
+    """The servo process among ``pid``'s children (not multiprocessing's resource tracker)."""
+    for child in _child_pids(pid):
+        try:
+            if b"spawn_main" in Path(f"/proc/{child}/cmdline").read_bytes():
+                return child
+        except OSError:
+            continue
+    return None
+
+
+def _viewer_running(pid: int) -> bool:
+    """Whether ``pid``'s main thread has lowered its priority below ours (``yield_cpu_to_servo``): its
+    servo process started (its first tick ran) and the viewer is opening its window."""
+    import os
+
+    try:
+        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[16]) > os.nice(0)
+    except (OSError, IndexError, ValueError):
+        return False
+
+
+def _catches_sigterm(pid: int) -> bool:
+    """Whether ``pid`` has a handler for SIGTERM (the SigCgt mask of /proc/PID/status)."""
+    import signal
+
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("SigCgt:"):
+                return bool(int(line.split()[1], 16) >> (signal.SIGTERM - 1) & 1)
+    except OSError:
+        pass
+    return False
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc to find the servo process")
+@pytest.mark.parametrize("target", ["servo process alone", "whole process group"])
+def test_sigterm_ends_the_view_command_with_143_and_the_session_saved(hf_file, tmp_path, target):
+    """A supervisor's SIGTERM -- to the servo process alone (the command used to exit 0, as a finished
+    session) or to the whole group (the viewer used to die at once: no summary, shared memory leaked) --
+    stops the session with zero force and the trace saved, and the command says so with exit 143."""
+    import os
+    import signal
+    import time
+
+    rec = tmp_path / "terminated"
+    proc = subprocess.Popen([sys.executable, "-m", "palpation", "view", "--heightfield", str(hf_file), "--record",
+                             str(rec), "--duration-s", "60", "--size", "100x80"], cwd=REPO_ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        t_end = time.monotonic() + 30.0
+        servo = None
+        while time.monotonic() < t_end and not (servo and _catches_sigterm(servo) and _viewer_running(proc.pid)):
+            time.sleep(0.05)
+            servo = servo or _servo_pid(proc.pid)
+        assert servo is not None and proc.poll() is None, "the servo process did not come up"
+        time.sleep(0.3)  # the viewer's window
+        if target == "servo process alone":
+            os.kill(servo, signal.SIGTERM)
+        else:
+            os.killpg(proc.pid, signal.SIGTERM)
+        out, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 143, err
+    assert "palpate: terminated by SIGTERM" in err and "force zeroed" in out
+    assert (rec / "trace.npz").is_file() and (rec / "summary.json").is_file()
+    assert "leaked shared_memory" not in err

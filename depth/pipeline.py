@@ -50,7 +50,7 @@ from depth.estimation.guided import GuidedFilter
 from depth.lightfield.model import LightField
 from depth.lightfield.strips import run_strips
 from depth.illumination.normalise import METHODS as NORMALISE_METHODS
-from depth.illumination.normalise import normalise_lightfield, normalise_views
+from depth.illumination.normalise import PASS_METHODS, normalise_lightfield_with_centre_pass, normalise_views
 from depth.estimation.optimize import (confident_labels, eq12_energy, filter_cost_volume, graph_cut, subpixel_refine,
                             weighted_median_filter)
 from depth.estimation.refine import HOLE_FILL_MODES, hole_fill, texture_mask
@@ -649,10 +649,12 @@ def _coarse(lf_n: LightField, config: DepthConfig, offsets: list[tuple[int, int]
 
 def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_stages=False):
     def normalise():
-        out = normalise_lightfield(lf, config.normalise, **config.normalise_options)
-        return _auto_exposure(out, diagnostics) if config.auto_exposure else out
+        out, centre_pass = normalise_lightfield_with_centre_pass(lf, config.normalise, **config.normalise_options)
+        return (_auto_exposure(out, diagnostics) if config.auto_exposure else out), centre_pass
 
-    lf_n = timer.run("normalise", normalise)
+    # centre_pass: the generator's output of the input's centre view where the normalisation ran it
+    # ("cgan_shared"), for a CGAN guide of the same view and weights (the chain runs the generator once)
+    lf_n, centre_pass = timer.run("normalise", normalise)
     views = lf_n.views
     u_n, v_n, h, w, _ = views.shape
     offsets = _view_offsets(lf_n, config.view_radius)
@@ -738,9 +740,11 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
     if config.guide is not None:
         def guide():
             centre = _exposed_centre_view(lf, config.auto_exposure)
-            return normalise_views(centre[None], config.guide, **config.guide_options)[0]
+            known = {"centre_pass": centre_pass} if centre_pass is not None and config.guide in PASS_METHODS else {}
+            return normalise_views(centre[None], config.guide, **config.guide_options, **known)[0]
 
         ref = timer.run("guide", guide)
+    del centre_pass
 
     def values():
         out = np.empty((u_n, v_n, h, w), np.float32)

@@ -139,7 +139,6 @@ def run_benchmark(size: int = 160, seeds: Sequence[int] = (1, 2), variants: Sequ
     ``lights`` default to the renderer's; ``weights``: a generator file instead of the bundled one.
     """
     lights = tuple(lights or RENDERERS[renderer])
-    from depth.illumination.cgan import forget_generator_outputs
     from depth.illumination.normalise import normalise_views
     from depth.illumination.shift_transfer import shift_transfer
 
@@ -156,7 +155,6 @@ def run_benchmark(size: int = 160, seeds: Sequence[int] = (1, 2), variants: Sequ
         centres.append(lf.centre_view)
         for vid in variants:
             name, overrides = VARIANTS[vid]
-            forget_generator_outputs()  # each run pays for its own generator passes
             start = time.perf_counter()
             disparity, _, _ = estimate(lf, DepthConfig(**_with_weights(overrides, weights)), track_memory=False)
             rows.append({"light": light, "seed": seed, "variant": name, **disparity_metrics(disparity, lf.ground_truth),

@@ -6,8 +6,8 @@ process, the pipeline with each variant of :data:`depth.bench.normalise.VARIANTS
 ``--variants`` (default: matching alone, ``guide=cgan``, ``normalise=cgan_shared`` and the chain
 with it; ``normalise-cgan`` runs the generator on all 81 views) and reports its wall and CPU time,
 the time of the ``normalise`` and ``guide`` stages and the number of generator passes (the chain
-``normalise="cgan_shared"``, ``guide="cgan"`` runs it once, on the centre view).  The store of
-single-view outputs is emptied before each run.  Writes a report (Markdown + JSON beside it)::
+``normalise="cgan_shared"``, ``guide="cgan"`` runs it once, on the centre view: the normalise stage
+hands its pass to the guide).  Writes a report (Markdown + JSON beside it)::
 
     python -m depth.bench.normalise_timing [--size 380] [--views 9] [--seed 11] [--threads 1]
         [--variants ...] [--report FILE.md]
@@ -47,7 +47,6 @@ def run_timing(size: int = 380, views: int = 9, seed: int = 11,
     try:
         for vid in variants:
             name, overrides = VARIANTS[vid]
-            cgan.forget_generator_outputs()
             passes["n"] = 0
             start, cpu = time.perf_counter(), time.process_time()
             disparity, _, diag = estimate(lf, DepthConfig(**overrides), track_memory=False)

@@ -82,10 +82,7 @@ def _timed_run(lf, config: DepthConfig, repeat: int) -> dict[str, Any]:
     """Best-of-``repeat`` run of :func:`estimate` with its stages, peak RSS and accuracy."""
     best: dict[str, Any] | None = None
     walls = []
-    from depth.illumination.cgan import forget_generator_outputs
-
     for _ in range(repeat):
-        forget_generator_outputs()  # each run pays for its own generator pass (a CGAN guide)
         rss_before = _status_mib("VmRSS")
         reset = _reset_peak()
         start, cpu = time.perf_counter(), time.process_time()

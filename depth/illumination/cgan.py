@@ -38,8 +38,6 @@ from __future__ import annotations
 import contextlib
 import functools
 import os
-import threading
-from collections import OrderedDict
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -54,7 +52,7 @@ __all__ = [
     "GeneratorConfig", "DiscriminatorConfig", "UNetGenerator", "PatchDiscriminator", "CGANWeightsError",
     "init_weights", "save_generator", "torch_threads", "SINGLE_VIEW_THREADS", "load_generator", "run_generator", "cgan_views",
     "default_weights_path", "CHECKPOINT_FORMAT", "FILE_VERSION", "blur_downsample", "blur_upsample",
-    "apply_gain_fields", "exposure_scale", "cached_generator", "remember_single_view_output", "forget_generator_outputs",
+    "apply_gain_fields", "exposure_scale", "cached_generator", "SingleViewPass",
 ]
 
 #: Identifies a generator file of this project.
@@ -442,65 +440,55 @@ def cached_generator(weights: str | os.PathLike | None = None) -> UNetGenerator:
     return _cached_generator(str(p.resolve()), p.stat().st_mtime_ns)
 
 
-#: The generator's outputs of the last few single views, keyed by (model, view bytes): the depth
-#: pipeline's chain (``normalise="cgan_shared"``, ``guide="cgan"``) runs the generator on the centre
-#: view once - the shared correction stores its centre output here and the guide finds it.
-_SINGLE_VIEW_OUTPUTS: "OrderedDict[tuple[int, str], tuple[UNetGenerator, np.ndarray]]" = OrderedDict()
-_SINGLE_VIEW_CACHE_SIZE = 2
-#: Guards the store: pipelines may run in threads side by side (a lookup, a move and an eviction are not atomic).
-_SINGLE_VIEW_LOCK = threading.Lock()
+@dataclass(frozen=True, eq=False)
+class SingleViewPass:
+    """The generator's output of one view, handed from one pipeline stage to the next.
 
+    The depth pipeline's chain (``normalise="cgan_shared"``, ``guide="cgan"``) runs the generator on
+    the centre view once: the shared correction returns this record of its pass
+    (:func:`depth.illumination.normalise.normalise_lightfield_with_centre_pass`) and the guide
+    stage gives it to :func:`cgan_views` (``centre_pass=``), which uses its output only for the
+    same ``model`` and a bit-identical view.
 
-def _view_key(model: UNetGenerator, view: np.ndarray) -> tuple[int, str]:
-    import hashlib
+    Attributes
+    ----------
+    model : UNetGenerator
+        The generator that ran.
+    view : numpy.ndarray
+        Its input (H, W, C) float32 in [0, 1] (a copy).
+    output : numpy.ndarray
+        Its output (H, W, C) float32 in [0, 1].
+    """
 
-    view = np.ascontiguousarray(view, dtype=np.float32)
-    return id(model), f"{view.shape}:" + hashlib.blake2b(view.tobytes(), digest_size=16).hexdigest()
+    model: UNetGenerator
+    view: np.ndarray
+    output: np.ndarray
 
-
-def remember_single_view_output(model: UNetGenerator, view: np.ndarray, output: np.ndarray) -> None:
-    """Store ``model``'s output (H, W, C) of ``view`` (H, W, C), for :func:`cgan_views` of that view."""
-    key = _view_key(model, view)
-    stored = (model, np.array(output, dtype=np.float32))  # the model held: its id stays its own
-    with _SINGLE_VIEW_LOCK:
-        _SINGLE_VIEW_OUTPUTS[key] = stored
-        _SINGLE_VIEW_OUTPUTS.move_to_end(key)
-        while len(_SINGLE_VIEW_OUTPUTS) > _SINGLE_VIEW_CACHE_SIZE:
-            _SINGLE_VIEW_OUTPUTS.popitem(last=False)
-
-
-def _remembered_output(model: UNetGenerator, view: np.ndarray) -> np.ndarray | None:
-    """A copy of the stored output of ``view`` (H, W, C) by ``model``, or None."""
-    key = _view_key(model, view)
-    with _SINGLE_VIEW_LOCK:
-        hit = _SINGLE_VIEW_OUTPUTS.get(key)
-    return None if hit is None else hit[1].copy()
-
-
-def forget_generator_outputs() -> None:
-    """Empty the store of :func:`remember_single_view_output` (e.g. before timing a run)."""
-    with _SINGLE_VIEW_LOCK:
-        _SINGLE_VIEW_OUTPUTS.clear()
+    def output_for(self, model: UNetGenerator, view: np.ndarray) -> np.ndarray | None:
+        """A copy of :attr:`output` when ``model`` is :attr:`model` and ``view`` (H, W, C) has
+        :attr:`view`'s bits; else None (the generator must run)."""
+        view = np.asarray(view)
+        same = (model is self.model and view.dtype == self.view.dtype and view.shape == self.view.shape
+                and np.array_equal(view.view(np.uint32), self.view.view(np.uint32)))  # bits, not values (-0.0)
+        return self.output.copy() if same else None
 
 
 def cgan_views(views: np.ndarray, weights: str | os.PathLike | None = None, batch_size: int = 8,
-               **_: Any) -> np.ndarray:
+               centre_pass: SingleViewPass | None = None, **_: Any) -> np.ndarray:
     """The ``"cgan"`` method of :mod:`depth.illumination.normalise`: the generator applied to every view.
 
     ``weights`` defaults to the bundled generator (:func:`default_weights_path`); the loaded
-    model is cached per file.  A single view whose output is remembered
-    (:func:`remember_single_view_output`, bit-identical input) is not run again; a single view runs
-    on :data:`SINGLE_VIEW_THREADS` torch threads (the same bits whatever the machine's core count);
+    model is cached per file.  A single view that ``centre_pass`` (:class:`SingleViewPass`) holds
+    for the same generator and bit-identical input is not run again; a single view runs on
+    :data:`SINGLE_VIEW_THREADS` torch threads (the same bits whatever the machine's core count);
     several views run on the current thread count, whose rounding their bits follow.
     """
     model = cached_generator(weights)
     views = np.asarray(views, dtype=np.float32)
     if views.ndim == 4 and views.shape[0] == 1 and views.shape[-1] == model.config.in_channels:
-        hit = _remembered_output(model, views[0])  # stored only after run_generator checked that view
-        if hit is not None:
-            return hit[None]
+        known = None if centre_pass is None else centre_pass.output_for(model, views[0])
+        if known is not None:
+            return known[None]
         with torch_threads(SINGLE_VIEW_THREADS):
-            out = run_generator(model, views, batch_size=batch_size)
-        remember_single_view_output(model, views[0], out[0])
-        return out
+            return run_generator(model, views, batch_size=batch_size)
     return run_generator(model, views, batch_size=batch_size)

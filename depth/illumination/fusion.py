@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from depth.illumination.cgan import cgan_views
+from depth.illumination.cgan import SingleViewPass, cgan_views
 from depth.illumination.decomposition import check_views, reflectance_views
 
 __all__ = ["DEFAULT_FUSION_WEIGHT", "DEFAULT_DETAIL_WEIGHT", "SPLIT_SIGMA_PX", "match_moments", "fuse", "fusion_views"]
@@ -71,13 +71,14 @@ def fuse(cgan_out: np.ndarray, reflectance: np.ndarray, weight: float = DEFAULT_
 def fusion_views(views: np.ndarray, weight: float = DEFAULT_FUSION_WEIGHT,
                  weights: str | os.PathLike | None = None, batch_size: int = 8,
                  decomposition: dict[str, Any] | None = None, detail_weight: float | None = DEFAULT_DETAIL_WEIGHT,
-                 **_: Any) -> np.ndarray:
+                 centre_pass: SingleViewPass | None = None, **_: Any) -> np.ndarray:
     """The ``"fusion"`` method of :mod:`depth.illumination.normalise` (the project's default).
 
     ``weight`` is the CGAN's share w; ``weights`` a generator file (default: the bundled one);
-    ``decomposition`` keyword options of :func:`depth.illumination.decomposition.intrinsic_decomposition`.
+    ``decomposition`` keyword options of :func:`depth.illumination.decomposition.intrinsic_decomposition`;
+    ``centre_pass`` the generator's output of a single view, if known (:func:`depth.illumination.cgan.cgan_views`).
     """
     views = check_views(views)
-    g = cgan_views(views, weights=weights, batch_size=batch_size)
+    g = cgan_views(views, weights=weights, batch_size=batch_size, centre_pass=centre_pass)
     r = reflectance_views(views, **(decomposition or {}))
     return fuse(g, r, weight, detail_weight)

@@ -9,13 +9,17 @@ Modules are imported only when their method is used (torch is heavy).
 from __future__ import annotations
 
 import importlib
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
 from depth.lightfield.model import LightField
 
-__all__ = ["METHODS", "DEFAULT_METHOD", "LIGHTFIELD_OPTIONS", "CENTRE_METHODS", "normalise_views", "normalise_lightfield", "identity"]
+if TYPE_CHECKING:  # torch is heavy: the generator's module is imported only when a method needs it
+    from depth.illumination.cgan import SingleViewPass
+
+__all__ = ["METHODS", "DEFAULT_METHOD", "LIGHTFIELD_OPTIONS", "CENTRE_METHODS", "PASS_METHODS", "normalise_views",
+           "normalise_lightfield", "normalise_lightfield_with_centre_pass", "identity"]
 
 
 def identity(views: np.ndarray, **options: Any) -> np.ndarray:
@@ -55,7 +59,12 @@ LIGHTFIELD_OPTIONS: dict[str, dict[str, Any]] = {
 }
 #: Methods that apply one view's correction to all: :func:`normalise_lightfield` tells them which
 #: (``centre=``, the centre view's index in the row-major flattened views).
+#: They run the generator on that view and return its pass (``return_centre_pass=True``:
+#: ``(views, depth.illumination.cgan.SingleViewPass)``).
 CENTRE_METHODS = ("cgan_shared",)
+#: Methods that take such a pass (``centre_pass=``) and use its output instead of running the
+#: generator on the same view again (the depth pipeline's guide after ``cgan_shared``).
+PASS_METHODS = ("cgan", "fusion")
 
 
 def _method(name: str) -> Callable[..., np.ndarray]:
@@ -65,27 +74,49 @@ def _method(name: str) -> Callable[..., np.ndarray]:
     return getattr(importlib.import_module(module_name), func_name)
 
 
-def normalise_views(views: np.ndarray, method: str = DEFAULT_METHOD, **options: Any) -> np.ndarray:
-    """Apply ``method`` to views (N, H, W, 3) float32 in [0, 1]; returns the same shape."""
+def _checked_views(views: np.ndarray) -> np.ndarray:
     views = np.asarray(views, dtype=np.float32)
     if views.ndim != 4 or views.shape[-1] != 3:
         raise ValueError(f"views must have shape (N, H, W, 3), got {views.shape}")
     if not np.all(np.isfinite(views)):
         raise ValueError("views contain NaN or infinite values")
-    out = np.asarray(_method(method)(views, **options), dtype=np.float32)
+    return views
+
+
+def _checked_output(out: np.ndarray, views: np.ndarray, method: str) -> np.ndarray:
+    out = np.asarray(out, dtype=np.float32)
     if out.shape != views.shape:
         raise RuntimeError(f"normalisation {method!r} changed the shape {views.shape} -> {out.shape}")
     return np.clip(out, 0.0, 1.0)
 
 
+def normalise_views(views: np.ndarray, method: str = DEFAULT_METHOD, **options: Any) -> np.ndarray:
+    """Apply ``method`` to views (N, H, W, 3) float32 in [0, 1]; returns the same shape."""
+    views = _checked_views(views)
+    return _checked_output(_method(method)(views, **options), views, method)
+
+
 def normalise_lightfield(lf: LightField, method: str = DEFAULT_METHOD, **options: Any) -> LightField:
     """Return a new light field whose every view went through ``method``."""
+    return normalise_lightfield_with_centre_pass(lf, method, **options)[0]
+
+
+def normalise_lightfield_with_centre_pass(lf: LightField, method: str = DEFAULT_METHOD, **options: Any
+                                          ) -> tuple[LightField, "SingleViewPass | None"]:
+    """:func:`normalise_lightfield`, and the generator's pass on the centre view where ``method``
+    ran one (:data:`CENTRE_METHODS`; else None): give it to a :data:`PASS_METHODS` method of the
+    same view (``centre_pass=``) and the generator does not run again."""
     if method == "identity":
-        return lf
+        return lf, None
     u, v, h, w, c = lf.views.shape
     options = {**LIGHTFIELD_OPTIONS.get(method, {}), **options}
+    views = _checked_views(lf.views.reshape(u * v, h, w, c))
+    centre_pass = None
     if method in CENTRE_METHODS:
         options.setdefault("centre", lf.centre_index[0] * v + lf.centre_index[1])
-    out = normalise_views(lf.views.reshape(u * v, h, w, c), method, **options).reshape(u, v, h, w, c)
+        out, centre_pass = _method(method)(views, return_centre_pass=True, **options)
+    else:
+        out = _method(method)(views, **options)
+    out = _checked_output(out, views, method).reshape(u, v, h, w, c)
     meta = dict(lf.metadata, normalisation=method)
-    return LightField(views=out, metadata=meta, ground_truth=lf.ground_truth, validity=lf.validity)
+    return LightField(views=out, metadata=meta, ground_truth=lf.ground_truth, validity=lf.validity), centre_pass

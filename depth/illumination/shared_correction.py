@@ -32,9 +32,9 @@ choice of the shift, view exclusion), and a dimmed clipped sample would pass for
 The defaults (:data:`DEFAULT_CORRECTION`, :data:`DEFAULT_SIGMA_PX`) were chosen on the tuned set of
 issue 10's paired-lighting benchmark only (``assets/docs/reports/bench_normalise.md``).
 
-The generator's output of the centre view is remembered
-(:func:`depth.illumination.cgan.remember_single_view_output`), so the depth pipeline's chain
-(``normalise="cgan_shared"``, ``guide="cgan"``) runs the generator once, not twice.
+``return_centre_pass=True`` also returns the generator's pass on the centre view
+(:class:`depth.illumination.cgan.SingleViewPass`): the depth pipeline hands it to its guide stage,
+so the chain (``normalise="cgan_shared"``, ``guide="cgan"``) runs the generator once, not twice.
 """
 
 from __future__ import annotations
@@ -44,8 +44,8 @@ from typing import Any
 
 import numpy as np
 
-from depth.illumination.cgan import (SINGLE_VIEW_THREADS, apply_gain_fields, cached_generator, exposure_scale,
-                                     remember_single_view_output, torch_threads)
+from depth.illumination.cgan import (SINGLE_VIEW_THREADS, SingleViewPass, apply_gain_fields, cached_generator,
+                                     exposure_scale, torch_threads)
 from depth.estimation.channels import channel_max
 from depth.illumination.decomposition import check_views
 
@@ -65,8 +65,9 @@ def centre_correction(view: np.ndarray, weights: str | os.PathLike | None = None
     """The generator's correction of one view (H, W, 3) float32 in [0, 1].
 
     Returns ``log_gain`` ``a`` and ``log_exponent`` ``b`` (H, W, 3) float32, the exposure factor
-    ``scale`` (the view's mean brought to the generator's reference mean) and ``output`` (H, W, 3) in
-    [0, 1], the generator's output of the view, bit-identical to :func:`depth.illumination.cgan.cgan_views`.
+    ``scale`` (the view's mean brought to the generator's reference mean), ``output`` (H, W, 3) in
+    [0, 1], the generator's output of the view, bit-identical to :func:`depth.illumination.cgan.cgan_views`,
+    and ``pass``, that output as a :class:`depth.illumination.cgan.SingleViewPass`.
 
     Raises
     ------
@@ -93,9 +94,9 @@ def centre_correction(view: np.ndarray, weights: str | os.PathLike | None = None
         scale = exposure_scale(x)
         y = apply_gain_fields(x, log_gain, log_exponent, scale)
         output = ((y + 1.0) * 0.5).clamp(0, 1).permute(0, 2, 3, 1).numpy()[0]
-    remember_single_view_output(model, view, output)
     return {"log_gain": log_gain[0].permute(1, 2, 0).numpy(), "log_exponent": log_exponent[0].permute(1, 2, 0).numpy(),
-            "scale": float(scale.reshape(())), "output": output}
+            "scale": float(scale.reshape(())), "output": output,
+            "pass": SingleViewPass(model, view.copy(), output)}
 
 
 def _low_pass(field: np.ndarray, sigma_px: float) -> np.ndarray:
@@ -161,13 +162,15 @@ def apply_shared_correction(views: np.ndarray, fields: dict[str, Any], centre_vi
 
 def cgan_shared_views(views: np.ndarray, centre: int | None = None, correction: str = DEFAULT_CORRECTION,
                       sigma_px: float = DEFAULT_SIGMA_PX, keep_levels: bool = True,
-                      weights: str | os.PathLike | None = None, **_: Any) -> np.ndarray:
+                      weights: str | os.PathLike | None = None, return_centre_pass: bool = False,
+                      **_: Any) -> np.ndarray | tuple[np.ndarray, SingleViewPass]:
     """The ``"cgan_shared"`` method of :mod:`depth.illumination.normalise`.
 
     ``views`` (N, H, W, 3) float32 in [0, 1]; ``centre`` the index of the view whose correction
     all receive (default ``N // 2``, the centre of an odd square light field flattened row by row;
     :func:`depth.illumination.normalise.normalise_lightfield` passes it); ``weights`` a generator
-    file (default: the bundled one).
+    file (default: the bundled one).  With ``return_centre_pass`` the result is ``(views, pass)``,
+    ``pass`` the generator's output of the centre view (:class:`depth.illumination.cgan.SingleViewPass`).
     """
     views = check_views(views)
     n = views.shape[0]
@@ -176,4 +179,5 @@ def cgan_shared_views(views: np.ndarray, centre: int | None = None, correction: 
         raise ValueError(f"cgan_shared centre must index one of the {n} views, got {centre}")
     _check_options(correction, sigma_px)  # before the generator runs
     fields = centre_correction(views[centre], weights)
-    return apply_shared_correction(views, fields, views[centre], correction, sigma_px, keep_levels)
+    out = apply_shared_correction(views, fields, views[centre], correction, sigma_px, keep_levels)
+    return (out, fields["pass"]) if return_centre_pass else out

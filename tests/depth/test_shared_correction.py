@@ -6,7 +6,7 @@ import torch
 
 from depth.illumination import cgan
 from depth.illumination.cgan import CGANWeightsError, GeneratorConfig, UNetGenerator, apply_gain_fields, save_generator
-from depth.illumination.normalise import normalise_lightfield, normalise_views
+from depth.illumination.normalise import normalise_lightfield, normalise_lightfield_with_centre_pass, normalise_views
 from depth.illumination.shared_correction import apply_shared_correction, centre_correction, cgan_shared_views
 from depth.illumination.shift_transfer import fourier_shift
 from depth.lightfield.model import LightField
@@ -59,25 +59,91 @@ def test_a_smooth_field_moves_with_the_views_and_a_rough_one_would_not(rng):
     assert not np.allclose(rough, smooth)  # sigma_px low-passes the field
 
 
-def test_bundled_generator_centre_output_matches_cgan_and_the_guide_runs_it_once(rng, monkeypatch):
+def test_bundled_generator_centre_output_matches_cgan_and_the_guide_reuses_its_pass(rng, monkeypatch):
     torch.set_num_threads(1)
     views = rng.uniform(0.2, 0.8, (3, 3, 32, 36, 3)).astype(np.float32)
     lf = LightField(views=views)
-    cgan.forget_generator_outputs()
     per_view = cgan.run_generator(cgan.cached_generator(), lf.centre_view[None])[0]
-    out = normalise_lightfield(lf, "cgan_shared", correction="tone", sigma_px=0.0)
+    out, centre_pass = normalise_lightfield_with_centre_pass(lf, "cgan_shared", correction="tone", sigma_px=0.0)
+    np.testing.assert_array_equal(out.views, normalise_lightfield(lf, "cgan_shared", correction="tone", sigma_px=0.0).views)
     np.testing.assert_allclose(out.centre_view, per_view, atol=1e-5)  # the centre view gets the generator's output
     fields = centre_correction(lf.centre_view)
     np.testing.assert_allclose(out.views[0, 2], apply_shared_correction(views[0, 2][None], fields, lf.centre_view,
                                                                         "tone", sigma_px=0.0)[0], atol=1e-6)
     assert not np.allclose(out.views[0, 2], cgan.run_generator(cgan.cached_generator(), views[0, 2][None])[0], atol=1e-3)
+    assert centre_pass.model is cgan.cached_generator()
+    np.testing.assert_array_equal(centre_pass.view, lf.centre_view)
+    assert normalise_lightfield_with_centre_pass(lf, "tan-triggs")[1] is None  # no generator pass to hand on
 
     def no_run(*args, **kwargs):
         raise AssertionError("the generator ran again on the centre view")
 
     monkeypatch.setattr(cgan, "run_generator", no_run)
-    guide = normalise_views(lf.centre_view[None], "cgan")[0]  # what the pipeline's guide stage calls
+    guide = normalise_views(lf.centre_view[None], "cgan", centre_pass=centre_pass)[0]  # the pipeline's guide stage
     np.testing.assert_array_equal(guide, per_view)
+    guide[:] = 0.0  # the caller's copy: the pass keeps its output
+    np.testing.assert_array_equal(normalise_views(lf.centre_view[None], "cgan", centre_pass=centre_pass)[0], per_view)
+
+
+def _counted_generator_views(monkeypatch) -> dict[str, int]:
+    """Counts the views every generator pass sees (its shared trunk, used by ``forward`` and ``fields``)."""
+    seen = {"views": 0}
+    features = UNetGenerator._features
+
+    def counted(self, x):
+        seen["views"] += int(x.shape[0])
+        return features(self, x)
+
+    monkeypatch.setattr(UNetGenerator, "_features", counted)
+    return seen
+
+
+def test_a_centre_pass_serves_only_its_own_view_and_generator_and_nothing_is_kept_between_calls(rng, monkeypatch,
+                                                                                              tmp_path):
+    torch.set_num_threads(1)
+    view = rng.uniform(0.2, 0.8, (1, 24, 28, 3)).astype(np.float32)
+    out, centre_pass = cgan_shared_views(view, centre=0, return_centre_pass=True)
+    seen = _counted_generator_views(monkeypatch)
+    expected = cgan.run_generator(cgan.cached_generator(), view)[0]
+    assert seen["views"] == 1
+    np.testing.assert_array_equal(normalise_views(view, "cgan", centre_pass=centre_pass)[0], expected)
+    assert seen["views"] == 1  # its own view and generator: reused
+    other = view.copy()
+    other[0, 3, 4, 1] = np.nextafter(other[0, 3, 4, 1], np.float32(1))  # one bit of one sample differs
+    normalise_views(other, "cgan", centre_pass=centre_pass)
+    assert seen["views"] == 2
+    copy = tmp_path / "copy.pt"
+    copy.write_bytes(cgan.default_weights_path().read_bytes())  # another file: another generator object
+    normalise_views(view, "cgan", centre_pass=centre_pass, weights=copy)
+    assert seen["views"] == 3
+    normalise_views(view, "cgan")
+    normalise_views(view, "cgan")  # no store: a pass is only what the caller hands on
+    assert seen["views"] == 5
+
+
+def test_the_pipeline_chain_runs_the_generator_once_with_the_bits_of_two_runs(monkeypatch):
+    """normalise="cgan_shared" hands the centre view's pass to guide="cgan": one generator pass, and
+    the same disparity as a chain whose guide runs the generator itself."""
+    from depth import pipeline
+    from depth.pipeline import DepthConfig, estimate
+    from depth.synthetic.lightfield import SynthConfig, synthesize_lightfield
+
+    torch.set_num_threads(1)
+    lf = synthesize_lightfield(SynthConfig(shape=(40, 40), n_views=5, seed=3))
+    seen = _counted_generator_views(monkeypatch)
+    chain = DepthConfig(normalise="cgan_shared", guide="cgan")
+    shared, _, _ = estimate(lf, chain, track_memory=False)
+    assert seen["views"] == 1
+    fusion_guide, _, _ = estimate(lf, DepthConfig(normalise="cgan_shared", guide="fusion"), track_memory=False)
+    assert seen["views"] == 2  # the fusion guide's CGAN part reuses the pass too
+    monkeypatch.setattr(pipeline, "PASS_METHODS", ())  # the guide does not get the pass
+    alone, _, _ = estimate(lf, chain, track_memory=False)
+    assert seen["views"] == 4
+    np.testing.assert_array_equal(shared, alone)
+    dark = LightField(views=(lf.views * 0.3).astype(np.float32), metadata=lf.metadata)
+    monkeypatch.setattr(pipeline, "PASS_METHODS", ("cgan", "fusion"))
+    estimate(dark, chain, track_memory=False)  # auto exposure: the guide's centre view is not the one normalised
+    assert seen["views"] == 6
 
 
 def test_fields_reproduce_forward_and_bad_options_get_clear_errors(rng, tmp_path):
@@ -126,21 +192,6 @@ def torch_thread_count():
     torch.set_num_threads(previous)
 
 
-def test_remembered_outputs_stay_right_when_pipelines_run_in_threads(rng, torch_thread_count):
-    """The store of single-view outputs is shared by every thread: each thread gets its own view's output."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    torch.set_num_threads(1)
-    model = cgan.cached_generator()
-    views = [rng.uniform(0.2, 0.8, (1, 24, 28, 3)).astype(np.float32) for _ in range(6)]
-    expected = [cgan.run_generator(model, v)[0] for v in views]
-    cgan.forget_generator_outputs()
-    with ThreadPoolExecutor(3) as pool:  # more views than the store holds: evictions race with lookups
-        got = list(pool.map(lambda k: normalise_views(views[k % 6], "cgan")[0], range(24)))
-    for k, out in enumerate(got):
-        np.testing.assert_array_equal(out, expected[k % 6])
-
-
 def test_single_view_generator_pass_gives_the_same_bits_at_any_torch_thread_count(rng, torch_thread_count):
     """The depth pipeline's guide runs the generator on the centre view: its bits must not depend on
     the machine's cores (torch's convolutions round differently with other thread counts)."""
@@ -148,7 +199,6 @@ def test_single_view_generator_pass_gives_the_same_bits_at_any_torch_thread_coun
     outs = []
     for threads in (2, 1):
         torch.set_num_threads(threads)
-        cgan.forget_generator_outputs()
         outs.append(normalise_views(view, "cgan")[0])
         assert torch.get_num_threads() == threads  # restored after the pass
     np.testing.assert_array_equal(outs[0], outs[1])

@@ -50,7 +50,8 @@ from depth.estimation.guided import GuidedFilter
 from depth.lightfield.model import LightField
 from depth.lightfield.strips import run_strips
 from depth.illumination.normalise import METHODS as NORMALISE_METHODS
-from depth.illumination.normalise import PASS_METHODS, normalise_lightfield_with_centre_pass, normalise_views
+from depth.illumination.normalise import (CENTRE_METHODS, GENERATOR_METHODS, PASS_METHODS,
+                                          normalise_lightfield_with_centre_pass, normalise_views)
 from depth.estimation.optimize import (confident_labels, eq12_energy, filter_cost_volume, graph_cut, subpixel_refine,
                             weighted_median_filter)
 from depth.estimation.refine import HOLE_FILL_MODES, hole_fill, texture_mask
@@ -503,8 +504,7 @@ def _check_input(lf: LightField, config: DepthConfig, n_labels: int) -> None:
         raise DepthError(f"depth needs at least 3 views (a centre and two others), got {u}x{v}")
     if h < 16 or w < 16:
         raise DepthError(f"views of {h}x{w} px are too small for depth estimation (at least 16x16)")
-    device = _cost_device(config) if _uses_batched_cost(config) else "cpu"
-    need = _cost_stage_bytes(lf, config, n_labels, device) + 2 * lf.views.nbytes
+    need = _peak_bytes(lf, config, n_labels)
     if need > config.max_memory_bytes:
         raise DepthError(
             f"depth estimation of {h}x{w} px views with {n_labels} labels needs about "
@@ -513,11 +513,48 @@ def _check_input(lf: LightField, config: DepthConfig, n_labels: int) -> None:
 
 
 def estimated_peak_bytes(lf: LightField, config: DepthConfig | None = None) -> int:
-    """What :func:`estimate` expects to hold at its peak for ``lf`` (bytes), as checked before it starts."""
+    """What :func:`estimate` expects to hold at its peak for ``lf`` (bytes), as checked before it starts:
+    the larger of the cost stage (with the stages after it) and the CGAN generator's passes of a CGAN
+    ``guide`` / ``normalise`` (:func:`depth.illumination.cgan.generator_peak_bytes`), plus the input
+    and the normalised views."""
     config = config or DepthConfig()
-    n_labels = label_count(lf, config)
+    return _peak_bytes(lf, config, label_count(lf, config))
+
+
+def _generator_config(options: dict[str, Any]) -> Any:
+    """The architecture of the CGAN generator that ``options`` (``weights=``) name; the bundled
+    architecture where the file cannot be read (the stage that loads it says why)."""
+    from depth.illumination.cgan import CGANWeightsError, GeneratorConfig, cached_generator
+
+    try:
+        return cached_generator(options.get("weights")).config
+    except CGANWeightsError:
+        return GeneratorConfig()
+
+
+def _generator_stage_bytes(lf: LightField, config: DepthConfig) -> int:
+    """Peak bytes of the CGAN generator's passes beyond the views (estimate): its activations on the
+    centre view (``guide``, ``normalise="cgan_shared"``) or on a batch of views (``normalise`` "cgan",
+    "fusion"), :func:`depth.illumination.cgan.generator_peak_bytes`; 0 without the generator.  The
+    normalise and guide stages run one after the other and before the cost stage, which each frees."""
+    from depth.illumination.cgan import generator_peak_bytes
+
+    u, v, h, w, _ = lf.views.shape
+    passes = []  # (options naming the weights, views at once)
+    if config.normalise in GENERATOR_METHODS:
+        batch = 1 if config.normalise in CENTRE_METHODS else min(u * v, int(config.normalise_options.get("batch_size", 8)))
+        passes.append((config.normalise_options, batch))
+    if config.guide in GENERATOR_METHODS:  # applied to the centre view alone
+        passes.append((config.guide_options, 1))
+    return max((generator_peak_bytes(_generator_config(options), h, w, n) for options, n in passes), default=0)
+
+
+def _peak_bytes(lf: LightField, config: DepthConfig, n_labels: int) -> int:
+    """What :func:`estimate` holds at its peak (estimate): the larger of the CGAN's passes and the cost
+    stage (with the stages after it), beside the input and the normalised views."""
     device = _cost_device(config) if _uses_batched_cost(config) else "cpu"
-    return _cost_stage_bytes(lf, config, n_labels, device) + 2 * lf.views.nbytes
+    stages = max(_generator_stage_bytes(lf, config), _cost_stage_bytes(lf, config, n_labels, device))
+    return stages + 2 * lf.views.nbytes
 
 
 def _detail_share(config: DepthConfig, saturated_share: float) -> float | None:

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import math
 import os
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -52,7 +53,8 @@ __all__ = [
     "GeneratorConfig", "DiscriminatorConfig", "UNetGenerator", "PatchDiscriminator", "CGANWeightsError",
     "init_weights", "save_generator", "torch_threads", "SINGLE_VIEW_THREADS", "load_generator", "run_generator", "cgan_views",
     "default_weights_path", "CHECKPOINT_FORMAT", "FILE_VERSION", "blur_downsample", "blur_upsample",
-    "apply_gain_fields", "exposure_scale", "cached_generator", "SingleViewPass",
+    "apply_gain_fields", "exposure_scale", "cached_generator", "SingleViewPass", "generator_peak_bytes",
+    "GENERATOR_FLOATS_PER_CHANNEL_PX", "GENERATOR_FLOATS_PER_PX", "GENERATOR_FIXED_BYTES",
 ]
 
 #: Identifies a generator file of this project.
@@ -423,6 +425,31 @@ def run_generator(model: UNetGenerator, views: np.ndarray, batch_size: int = 8) 
 #: the convolutions' bits depend on the thread count (measured on the bundled sample: up to 1.8e-7
 #: between 1 and 2 threads), so a fixed count keeps the map the same whatever the machine's core count.
 SINGLE_VIEW_THREADS = 1
+
+
+#: :func:`generator_peak_bytes`: float32 per pixel per channel of the first two levels' widths, the
+#: per-pixel float32 beside them (the 3-channel input, its padded copies, the head, the fields) and the
+#: bytes of any size.  A least-squares fit on ``python -m depth.bench.cgan_memory``'s tuned rows
+#: (2.87, 14.5 and 1.1 MiB), rounded up; its held-out rows are in ``assets/docs/reports/bench_cgan_memory.md``.
+GENERATOR_FLOATS_PER_CHANNEL_PX = 2.9
+GENERATOR_FLOATS_PER_PX = 15.0
+GENERATOR_FIXED_BYTES = 2**20
+
+
+def generator_peak_bytes(config: GeneratorConfig, height: int, width: int, n_views: int = 1) -> int:
+    """Bytes one pass of a :class:`UNetGenerator` of ``config`` over ``n_views`` views of ``height``
+    x ``width`` px holds at its peak (estimate; torch's CPU tensors under ``no_grad``).
+
+    ``4 * n_views * height * width * (GENERATOR_FLOATS_PER_CHANNEL_PX * (w0 + w1)
+    + GENERATOR_FLOATS_PER_PX) + GENERATOR_FIXED_BYTES`` with ``w0``, ``w1`` the widths of the
+    full- and half-resolution levels: the peak is the last up-sampling to full resolution, where the
+    zero-inserted, padded and filtered copies of the half-resolution features (``w1`` channels) sit
+    beside the full-resolution skip (``w0``); the coarser levels hold a quarter or less per level.
+    Measured for the bundled generator (widths 16, 32): 591 bytes per pixel, 83 MiB on one 380² view.
+    """
+    w = config.widths()
+    floats_per_px = GENERATOR_FLOATS_PER_CHANNEL_PX * (w[0] + w[1]) + GENERATOR_FLOATS_PER_PX
+    return int(math.ceil(4.0 * floats_per_px * n_views * height * width)) + GENERATOR_FIXED_BYTES
 
 
 def torch_threads(n: int) -> contextlib.AbstractContextManager[None]:

@@ -18,7 +18,8 @@ from depth.lightfield.model import LightField
 if TYPE_CHECKING:  # torch is heavy: the generator's module is imported only when a method needs it
     from depth.illumination.cgan import SingleViewPass
 
-__all__ = ["METHODS", "DEFAULT_METHOD", "LIGHTFIELD_OPTIONS", "CENTRE_METHODS", "PASS_METHODS", "normalise_views",
+__all__ = ["METHODS", "DEFAULT_METHOD", "LIGHTFIELD_OPTIONS", "CENTRE_METHODS", "PASS_METHODS", "GENERATOR_METHODS",
+           "normalise_views",
            "normalise_lightfield", "normalise_lightfield_with_centre_pass", "identity"]
 
 
@@ -65,6 +66,9 @@ CENTRE_METHODS = ("cgan_shared",)
 #: Methods that take such a pass (``centre_pass=``) and use its output instead of running the
 #: generator on the same view again (the depth pipeline's guide after ``cgan_shared``).
 PASS_METHODS = ("cgan", "fusion")
+#: Methods that run the CGAN generator (``weights=`` names its file): on the centre view alone
+#: (:data:`CENTRE_METHODS`) or on every view, ``batch_size`` (default 8) at a time.
+GENERATOR_METHODS = ("cgan", "fusion", "cgan_shared")
 
 
 def _method(name: str) -> Callable[..., np.ndarray]:

@@ -31,6 +31,7 @@ Every parameter is a field of :class:`DepthConfig` with its default and where it
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import time
@@ -557,12 +558,15 @@ def _peak_bytes(lf: LightField, config: DepthConfig, n_labels: int) -> int:
     return stages + 2 * lf.views.nbytes
 
 
-def _detail_share(config: DepthConfig, saturated_share: float) -> float | None:
+def _detail_share(config: DepthConfig, saturated_share: Callable[[], float]) -> float | None:
     """The ZNCC share of the sub-label refinement's volume; None where it is the matched volume
-    (``subpixel_zncc_weight`` None or the cut's own share, no ZNCC term, or clipped views)."""
+    (``subpixel_zncc_weight`` None or the cut's own share, no ZNCC term, or clipped views).
+    ``saturated_share()`` (the share of clipped samples) is called only when the other rules leave
+    the choice to it: it is a pass over the whole light field."""
     share = config.subpixel_zncc_weight
-    if (share is None or config.zncc_weight <= 0 or math.isclose(share, config.zncc_weight)
-            or saturated_share > config.subpixel_max_saturated_share):
+    if share is None or config.zncc_weight <= 0 or math.isclose(share, config.zncc_weight):
+        return None
+    if saturated_share() > config.subpixel_max_saturated_share:
         return None
     return float(share)
 
@@ -766,12 +770,16 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
         tau1, tau2, tau_ssd = config.tau1, config.tau2, config.tau1
     diagnostics.update(tau1=tau1, tau2=tau2, tau_ssd=tau_ssd)
     shift_method = config.shift_method
-    saturated_share = 0.0  # measured where a rule needs it: the "auto" shift, the detail refinement
-    if shift_method == "auto" or (config.subpixel and config.subpixel_zncc_weight is not None):
-        saturated_share = float(np.mean(channel_max(lf_n.views) >= SATURATION_LEVEL))
-        diagnostics["saturated_share"] = saturated_share
+    @functools.cache
+    def saturated_share() -> float:
+        """The share of clipped samples: one pass over the whole light field, made the first time a
+        rule asks (the "auto" shift, the detail refinement's share), at most once."""
+        share = float(np.mean(channel_max(lf_n.views) >= SATURATION_LEVEL))
+        diagnostics["saturated_share"] = share
+        return share
+
     if shift_method == "auto":
-        shift_method = "cubic" if saturated_share > config.auto_cubic_saturated_share else "phase"
+        shift_method = "cubic" if saturated_share() > config.auto_cubic_saturated_share else "phase"
     diagnostics["shift_method"] = shift_method
     ref = views[lf_n.centre_index]
     if config.guide is not None:
@@ -853,7 +861,7 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
             return blend_zncc(volume, c_zncc, config.zncc_weight)
 
         # the paper's C_μ, kept for z_std_m's evidence and the detail-keeping sub-label refinement
-        detail_share = _detail_share(config, saturated_share)
+        detail_share = _detail_share(config, saturated_share) if config.subpixel else None  # its only use
         keep_c_mu = config.uncertainty or (config.subpixel and detail_share is not None)
         evidence_volume = volume if keep_c_mu else None
         volume = timer.run("zncc", zncc)

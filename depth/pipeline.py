@@ -9,7 +9,8 @@ photometric    flat-fielding of every view against the centre (parallax-aware), 
                per-sample weights (saturated, black, specular), bad views left out with a warning
 guide          optional: the guide image of the cost-slice filter and the texture mask, ``config.guide``
                (e.g. ``"cgan"``, the paper's CGAN output) applied to the input's centre view
-               (default None: the matched centre view)
+               (default None: the matched centre view); after ``normalise="cgan_shared"`` the
+               normalise stage hands it the generator's output of that view (no second pass)
 value          HSV V channel of every view, bilateral-filtered (input of Eq. 9)
 cost           C_μ1 (Eq. 6) and C_μ2 (Eq. 9) with the phase shift of Eq. 5, then C_μ (Eq. 11)
 zncc           a ZNCC term mixed into C_μ (``zncc_weight``; ``depth.estimation.zncc``)
@@ -789,7 +790,7 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
             return normalise_views(centre[None], config.guide, **config.guide_options, **known)[0]
 
         ref = timer.run("guide", guide)
-    del centre_pass
+    centre_pass = None  # the guide has run: the pass is not held through the cost stage
 
     def values():
         out = np.empty((u_n, v_n, h, w), np.float32)

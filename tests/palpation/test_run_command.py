@@ -130,12 +130,16 @@ def test_ctrl_c_or_sigterm_saves_the_trace_so_far_and_leaves_zero_force(small_hf
     real_zero = sim.SimulatedStylus.zero
     monkeypatch.setattr(sim.SimulatedStylus, "write_force", lambda self, f: (written.append(np.array(f)), real_write(self, f)))
     monkeypatch.setattr(sim.SimulatedStylus, "zero", lambda self: (written.append(np.zeros(3)), real_zero(self)))
+    real_close = sim.SimulatedStylus.close
+    closed = []
+    monkeypatch.setattr(sim.SimulatedStylus, "close", lambda self: (closed.append(len(written)), real_close(self)))
     assert main(["--sim", "--heightfield", str(small_hf), "--out", str(tmp_path), "--no-plot"]) == status
     assert said in capsys.readouterr().err
     assert len(load_trace(tmp_path / "trace.npz")) == 1199
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["interrupted"] is True and summary["stop_signal"] == signal_name
     assert np.abs(written[-2]).max() > 0.3 and np.all(written[-1] == 0.0)  # in contact, then zeroed
+    assert closed and closed[0] == len(written)  # the device closed after the zero, with nothing written since
 
 
 def test_bench_command_runs(tmp_path, capsys):

@@ -156,6 +156,12 @@ class DepthConfig:
     zncc_view_step: int = 2  # ours, measured: ZNCC over the views whose offsets are multiples of this (1: all)
     zncc_min_views: int = 16  # ... unless that leaves fewer views than this: then all of them
     zncc_min_size_px: int = 96  # ours, measured: no ZNCC term on smaller views (worse at 39-80 px)
+    # centre-free cost of opposite view pairs (depth.estimation.specular_pairs), for light that clips (the flash):
+    # its share in the matched volume everywhere / at saturated centre pixels (0, 0: off, the default)
+    pair_weight: float = 0.0
+    pair_saturated_weight: float = 0.0
+    pair_only_when_clipped: bool = True  # only where the views clip (the "auto" shift's cubic rule), else always
+    pair_view_step: int = 2  # pairs among the views whose offsets are multiples of this (1: all 40 pairs of 9x9)
     bilateral_diameter: int = 5  # ours
     bilateral_sigma_colour: float = 0.1  # ours
     bilateral_sigma_space: float = 2.0  # ours
@@ -192,6 +198,7 @@ class DepthConfig:
     subpixel_zncc_weight: float | None = 0.3
     subpixel_search_labels: int = 1
     subpixel_max_saturated_share: float = 0.001
+    subpixel_clipped_search_labels: int = 0  # where the detail refinement is off (views clip): search ± this on the matched volume
     # Sec. 3.4.2
     hole_filling: bool = True
     enhance_radius: int = 4
@@ -228,13 +235,13 @@ class DepthConfig:
         for name in ("tau1", "tau2", "filter_eps", "enhance_eps", "wmf_eps"):
             if not getattr(self, name) > 0:
                 raise DepthError(f"DepthConfig.{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("alpha_mu1", "alpha_mu2", "alpha_mu", "zncc_weight"):
+        for name in ("alpha_mu1", "alpha_mu2", "alpha_mu", "zncc_weight", "pair_weight", "pair_saturated_weight"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise DepthError(f"DepthConfig.{name} must lie in [0, 1], got {getattr(self, name)!r}")
         if self.threads is not None and int(self.threads) < 1:
             raise DepthError(f"DepthConfig.threads must be >= 1 or None, got {self.threads!r}")
         for name in ("filter_radius", "hole_window", "gc_cycles", "enhance_radius", "wmf_radius", "zncc_radius",
-                     "zncc_view_step", "zncc_min_views"):
+                     "zncc_view_step", "zncc_min_views", "pair_view_step"):
             if int(getattr(self, name)) < 1:
                 raise DepthError(f"DepthConfig.{name} must be >= 1, got {getattr(self, name)!r}")
         if int(self.zncc_min_size_px) < 0:
@@ -280,8 +287,9 @@ class DepthConfig:
         if self.subpixel_zncc_weight is not None and not 0.0 <= self.subpixel_zncc_weight <= 1.0:
             raise DepthError(f"DepthConfig.subpixel_zncc_weight must lie in [0, 1] or be None, "
                              f"got {self.subpixel_zncc_weight!r}")
-        if self.subpixel_search_labels < 0:
-            raise DepthError(f"DepthConfig.subpixel_search_labels must be >= 0, got {self.subpixel_search_labels!r}")
+        for name in ("subpixel_search_labels", "subpixel_clipped_search_labels"):
+            if getattr(self, name) < 0:
+                raise DepthError(f"DepthConfig.{name} must be >= 0, got {getattr(self, name)!r}")
         if self.hole_fill_mode not in HOLE_FILL_MODES:
             raise DepthError(f"DepthConfig.hole_fill_mode must be one of {HOLE_FILL_MODES}, got {self.hole_fill_mode!r}")
         if not self.sweep_max > self.sweep_min:
@@ -542,6 +550,28 @@ def _detail_volume(c_mu: np.ndarray, matched: np.ndarray, t: float) -> np.ndarra
     return out
 
 
+def _pair_blend(volume: np.ndarray, views: np.ndarray, disparities: np.ndarray, offsets: list[tuple[int, int]],
+                config: DepthConfig, sigma: float, shift_method: str, diagnostics: dict[str, Any]) -> np.ndarray:
+    """``volume`` with the opposite-pair cost of :mod:`depth.estimation.specular_pairs` blended in:
+    share ``pair_weight`` everywhere, rising to ``pair_saturated_weight`` where the centre view clips."""
+    from depth.estimation.specular_pairs import blend_pairs, opposite_pairs, pair_zncc_volume, saturation_share_map
+
+    step = config.pair_view_step
+    chosen = [(du, dv) for du, dv in offsets if du % step == 0 and dv % step == 0]
+    if not opposite_pairs(chosen):
+        chosen = offsets
+    if not opposite_pairs(chosen):
+        diagnostics["pairs"] = {"n_pairs": 0}
+        return volume
+    u_n, v_n = views.shape[:2]
+    pairs = pair_zncc_volume(views, disparities, chosen, config.zncc_radius, sigma,
+                             "cubic" if shift_method == "cubic" else "phase", _threads(config))
+    near = saturation_share_map(views[u_n // 2, v_n // 2], SATURATION_LEVEL)
+    share = config.pair_weight + (config.pair_saturated_weight - config.pair_weight) * near
+    diagnostics["pairs"] = {"n_pairs": len(opposite_pairs(chosen)), "mean_share": float(np.mean(share))}
+    return blend_pairs(volume, pairs, share)
+
+
 def _exposure_gain(lf: LightField) -> float | None:
     """The gain that stretches a dark light field (e.g. 12-bit data in uint16) so that its centre
     view's 99.9th percentile is 0.9, or None when it is bright enough (or black)."""
@@ -727,8 +757,10 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
         tau1, tau2, tau_ssd = config.tau1, config.tau2, config.tau1
     diagnostics.update(tau1=tau1, tau2=tau2, tau_ssd=tau_ssd)
     shift_method = config.shift_method
-    saturated_share = 0.0  # measured where a rule needs it: the "auto" shift, the detail refinement
-    if shift_method == "auto" or (config.subpixel and config.subpixel_zncc_weight is not None):
+    saturated_share = 0.0  # measured where a rule needs it: the "auto" shift, the detail refinement, the pair cost
+    use_pairs = config.pair_weight > 0 or config.pair_saturated_weight > 0
+    if (shift_method == "auto" or (config.subpixel and config.subpixel_zncc_weight is not None) or use_pairs
+            or config.subpixel_clipped_search_labels > 0):
         saturated_share = float(np.mean(channel_max(lf_n.views) >= SATURATION_LEVEL))
         diagnostics["saturated_share"] = saturated_share
     if shift_method == "auto":
@@ -818,6 +850,9 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
         volume = timer.run("zncc", zncc)
     else:
         evidence_volume = None
+    if use_pairs and (saturated_share > config.auto_cubic_saturated_share or not config.pair_only_when_clipped):
+        volume = timer.run("pairs", lambda: _pair_blend(volume, views, disparities, offsets, config, sigma,
+                                                        shift_method, diagnostics))
     keep("matched", volume)
     if config.cost_filter:
         def filtered():
@@ -866,7 +901,9 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
             share = detail_share  # set only where C_μ was kept for it (evidence_volume)
             diagnostics["subpixel_zncc_weight"] = (config.zncc_weight if use_zncc else 0.0) if share is None else share
             detail = volume if share is None else _detail_volume(evidence_volume, volume, share / config.zncc_weight)
-            return subpixel_refine(detail, labels, config.subpixel_search_labels if share is not None else 0)
+            search = config.subpixel_search_labels if share is not None else (
+                config.subpixel_clipped_search_labels if saturated_share > config.subpixel_max_saturated_share else 0)
+            return subpixel_refine(detail, labels, search)
 
         fractional = timer.run("subpixel", refine_labels)
     else:

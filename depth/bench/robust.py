@@ -41,6 +41,12 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "paper_flat_quartic_twice": ("paper", {"photometric_poly_degree": 4, "photometric_passes": 2}),
     "paper_flat_quadratic_twice": ("paper", {"photometric_poly_degree": 2, "photometric_passes": 2}),
     "paper_flat_quartic_once": ("paper", {"photometric_poly_degree": 4, "photometric_passes": 1}),
+    # round 5, the flash (depth.estimation.specular_pairs; run only where the views clip): the opposite-pair cost
+    # where the centre view clips, a 0.3 share of it everywhere, and that with the clipped sub-label search
+    "paper_pairs_saturated": ("paper", {"pair_saturated_weight": 1.0}),
+    "paper_pairs": ("paper", {"pair_weight": 0.3, "pair_saturated_weight": 0.3}),
+    "paper_flash_pairs": ("paper", {"pair_weight": 0.3, "pair_saturated_weight": 0.3,
+                                    "subpixel_clipped_search_labels": 1}),
 }
 METHODS = ("paper", "fast", "plain_wta", "wta_mu1", "jeon", *VARIANTS)
 DEFAULT_METHODS = ("paper", "fast", "plain_wta")

@@ -15,7 +15,9 @@ that error, per scene of :mod:`depth.bench.cases` (camera ``vignetted``, 128² p
   forced, and the flash scene re-rendered without its sheen (``flash_specular = 0``);
 * the centre view's share of spectral power above 0.35 cycles/px (the sheen's glints).
 
-Writes ``assets/docs/reports/depth_flash/depth_flash_diagnosis.md`` (JSON beside it).
+Writes ``assets/docs/reports/depth_flash/depth_flash_diagnosis.md`` (JSON beside it); ``--timing``
+instead measures the CPU time of the default and of the pair option (``FLASH_PAIRS``) on a 380² px
+light field under the flash and diffuse light (``depth_flash_timing.md``).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from depth.bench.cases import SETS, scene_config, scene_metrics
+from depth.bench.robust import VARIANTS
 from depth.estimation.channels import channel_max, channel_mean
 from depth.estimation.photometric import SATURATION_LEVEL
 from depth.report import markdown_table, write_report
@@ -126,6 +129,50 @@ def flash_diagnosis(sets: Sequence[str] = tuple(SETS), seeds_per_set: int = 3, s
     return {"size_px": size, "rows": rows}
 
 
+#: The option measured by ``--timing``: the ``paper_flash_pairs`` variant of depth.bench.robust.
+FLASH_PAIRS = VARIANTS["paper_flash_pairs"][1]
+
+
+def pair_timing(size: int = 380, repeats: int = 2, seed: int = 11) -> dict[str, Any]:
+    """CPU and wall time (s) of the default and of :data:`FLASH_PAIRS` on one ``size``² px, 9x9-view
+    light field under the flash and under diffuse light (tuned camera, seed ``seed``), alternating."""
+    import time
+
+    from depth.bench.cases import make_scene
+    from depth.pipeline import DepthWarning, estimate, preset
+
+    rows = []
+    for light in ("flash", "diffuse"):
+        lf = make_scene("tuned", seed, "vignetted", light, size)
+        for rep in range(repeats):
+            for name, overrides in (("paper", {}), ("paper_flash_pairs", FLASH_PAIRS)):
+                cpu, wall = time.process_time(), time.perf_counter()
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", DepthWarning)
+                    _, _, diag = estimate(lf, preset("paper", **overrides), track_memory=False)
+                rows.append({"light": light, "repeat": rep, "method": name, "cpu_s": time.process_time() - cpu,
+                             "wall_s": time.perf_counter() - wall,
+                             "pairs_cpu_s": diag["stages"].get("pairs", {}).get("cpu_s", 0.0),
+                             "subpixel_cpu_s": diag["stages"]["subpixel"]["cpu_s"]})
+    return {"size_px": size, "seed": seed, "rows": rows}
+
+
+def _timing_markdown(result: dict[str, Any]) -> str:
+    rows = result["rows"]
+    table = []
+    for light in dict.fromkeys(r["light"] for r in rows):
+        best = {m: min((r for r in rows if r["light"] == light and r["method"] == m), key=lambda r: r["cpu_s"])
+                for m in ("paper", "paper_flash_pairs")}
+        for m, r in best.items():
+            table.append([light, m, r["cpu_s"], r["wall_s"], r["pairs_cpu_s"], r["subpixel_cpu_s"],
+                          r["cpu_s"] / best["paper"]["cpu_s"]])
+    return "\n".join([f"One generated light field of {result['size_px']}² px, 9x9 views (tuned camera, seed "
+                      f"{result['seed']}); each configuration run {max(r['repeat'] for r in rows) + 1} times, "
+                      "alternating, the run of least CPU time shown.  `pairs` is the opposite-pair stage's CPU time.", "",
+                      markdown_table(["light", "method", "CPU (s)", "wall (s)", "pairs CPU (s)", "subpixel CPU (s)",
+                                      "CPU vs default"], table), ""])
+
+
 def _markdown(result: dict[str, Any]) -> str:
     rows = result["rows"]
     lines = [f"Camera `vignetted`, {result['size_px']}² px, 9x9 views, the default `paper` pipeline, 15 px border.  "
@@ -164,9 +211,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--size", type=int, default=128, help="view size (px) of the scenes")
     parser.add_argument("--out-dir", type=Path, default=Path("assets/docs/reports/depth_flash"))
     parser.add_argument("--quiet", action="store_true")
+    parser.add_argument("--timing", action="store_true",
+                        help="instead: CPU time of the default and the pair option at --size (default 380 then)")
     args = parser.parse_args(argv)
-    result = flash_diagnosis(args.sets, args.seeds_per_set, args.size, args.quiet)
     command = "python -m depth.bench.flash " + " ".join(sys.argv[1:] if argv is None else argv)
+    if args.timing:
+        result = pair_timing(args.size if args.size != 128 else 380)
+        path, _ = write_report(args.out_dir / "depth_flash_timing.md", "Time of the flash's pair option (issue 10)",
+                               _timing_markdown(result), result, command=command)
+        print(path.read_text())
+        return 0
+    result = flash_diagnosis(args.sets, args.seeds_per_set, args.size, args.quiet)
     path, _ = write_report(args.out_dir / "depth_flash_diagnosis.md", "Where the flash's depth error sits (issue 10)",
                            _markdown(result), result, command=command)
     print(path.read_text())

@@ -6,15 +6,11 @@ from depth.estimation.specular_pairs import blend_pairs, opposite_pairs, pair_zn
 from depth.estimation.zncc import zncc_cost_volume
 from depth.lightfield.model import LightField
 from depth.pipeline import DepthConfig, DepthError, estimate
-from depth.synthetic.lightfield import warp_view
+from tests.depth.test_pipeline import _plane
 
 
 def _views(rng, d, n=3, size=32):
-    tex = ndimage.gaussian_filter(rng.random((size, size, 3)), (1.0, 1.0, 0))
-    tex = ((tex - tex.min()) / np.ptp(tex) * 0.8 + 0.1).astype(np.float32)
-    c = n // 2
-    disp = np.full((size, size), d, np.float32)
-    return np.stack([np.stack([warp_view(tex, disp, u - c, v - c) for v in range(n)]) for u in range(n)])
+    return _plane(rng, d, n, size)
 
 
 def test_opposite_pairs_keep_one_of_each_pair_whose_opposite_is_given():

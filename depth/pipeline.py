@@ -200,6 +200,12 @@ class DepthConfig:
     # within ±subpixel_search_labels labels; only where at most subpixel_max_saturated_share of the samples
     # clip (a flash's sheen, grazing highlights: there C_μ without the ZNCC term is misled, the matched volume)
     subpixel_zncc_weight: float | None = 0.3
+    # the C_μ of that refinement: "c_mu" (Eq. 6-11 as the matching uses it), "luminance" (Eq. 7's RGB SAD
+    # replaced by the grey image's difference: a lenslet decoder's per-view demosaicing is mostly colour) or
+    # "auto": luminance for views decoded from a lenslet image (they carry a validity map), else c_mu.
+    # Ours, measured (assets/docs/depth.md, section 11): on lenslet-decoded views luminance lowers MSE by 8 % /
+    # 7 % (tuned / held out); on views without demosaicing it costs 2-4 %, hence "auto"
+    subpixel_detail_cost: str = "auto"
     subpixel_search_labels: int = 1
     subpixel_max_saturated_share: float = 0.001
     subpixel_clipped_search_labels: int = 0  # where the detail refinement is off (views clip): search ± this on the matched volume
@@ -291,6 +297,9 @@ class DepthConfig:
         if self.subpixel_zncc_weight is not None and not 0.0 <= self.subpixel_zncc_weight <= 1.0:
             raise DepthError(f"DepthConfig.subpixel_zncc_weight must lie in [0, 1] or be None, "
                              f"got {self.subpixel_zncc_weight!r}")
+        if self.subpixel_detail_cost not in SUBPIXEL_DETAIL_COSTS:
+            raise DepthError(f"DepthConfig.subpixel_detail_cost must be one of {SUBPIXEL_DETAIL_COSTS}, "
+                             f"got {self.subpixel_detail_cost!r}")
         for name in ("subpixel_search_labels", "subpixel_clipped_search_labels"):
             if getattr(self, name) < 0:
                 raise DepthError(f"DepthConfig.{name} must be >= 0, got {getattr(self, name)!r}")
@@ -463,6 +472,8 @@ class _StageTimer:
             tracemalloc.stop()
 
 
+#: The C_μ of the detail-keeping sub-label refinement (``DepthConfig.subpixel_detail_cost``).
+SUBPIXEL_DETAIL_COSTS = ("auto", "c_mu", "luminance")
 #: The flat-field's defaults where the configuration leaves them None (DepthConfig's comments say why).
 DEFAULT_POLY_DEGREE = 4
 DEFAULT_FLAT_FIELD_PASSES = 2
@@ -497,6 +508,22 @@ def _cost_device(config: DepthConfig) -> str:
         raise DepthError(str(exc)) from None
 
 
+def _detail_cost(config: DepthConfig, has_validity: bool) -> str:
+    """``config.subpixel_detail_cost`` resolved for a light field (``"auto"``: luminance for views a
+    lenslet decoder made, which carry a validity map; the batched cost stage computes it)."""
+    if config.subpixel_detail_cost != "auto":
+        return config.subpixel_detail_cost
+    return "luminance" if has_validity and _uses_batched_cost(config) else "c_mu"
+
+
+def _wants_luminance(config: DepthConfig, has_validity: bool, min_side_px: int) -> bool:
+    """Whether the cost stage also sums the grey image's C_μ1 for the sub-label refinement: the
+    detail cost is luminance and the refinement runs on a C_μ share (a ZNCC term, a share set)."""
+    return (_detail_cost(config, has_validity) == "luminance" and config.subpixel
+            and config.subpixel_zncc_weight is not None and config.zncc_weight > 0
+            and min_side_px >= config.zncc_min_size_px)
+
+
 def _cost_stage_bytes(lf: LightField, config: DepthConfig, n_labels: int, device: str) -> int:
     """Peak bytes of the cost stage and the stages after it (estimate, before any allocation)."""
     u, v, h, w, _ = lf.views.shape
@@ -510,7 +537,8 @@ def _cost_stage_bytes(lf: LightField, config: DepthConfig, n_labels: int, device
     n_views = len(_view_offsets(lf, config.view_radius))
     max_shift = max(abs(disp_lo), abs(disp_hi)) * max(u // 2, v // 2, 1)
     try:
-        accumulators = accumulator_count(config.cost == "mu", weighted, bool(config.uncertainty))
+        luminance = _wants_luminance(config, lf.validity is not None, min(h, w))
+        accumulators = accumulator_count(config.cost == "mu", weighted, bool(config.uncertainty), luminance)
         plan = plan_batches(n_labels, h, w, channels, max_shift, n_views, config.cost_batch_bytes, device,
                             accumulators)
     except ComputeError as exc:
@@ -520,7 +548,7 @@ def _cost_stage_bytes(lf: LightField, config: DepthConfig, n_labels: int, device
     # weights) sit beside the views; C_μ1, C_μ2 and C_μ come back as numpy volumes
     per_view_planes = 1 + int(bool(config.sample_weights))
     zncc_volumes = 2 if config.zncc_weight > 0 and min(h, w) >= config.zncc_min_size_px else 0  # C_ZNCC, blend
-    stage = (workers * plan.peak_bytes + (3 + zncc_volumes) * 4 * n_labels * h * w
+    stage = (workers * plan.peak_bytes + (3 + zncc_volumes + 2 * int(luminance)) * 4 * n_labels * h * w
              + per_view_planes * u * v * h * w * 4)
     return max(stage, later)
 
@@ -863,6 +891,7 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
             if progress is not None:
                 progress("cost", done / total)
 
+        lum = {} if want_luminance else None
         kwargs = dict(tau1=tau1, tau2=tau2, tau_ssd=tau_ssd, window_radius=config.window_radius,
                       alpha_mu1=config.alpha_mu1, alpha_mu2=config.alpha_mu2, view_offsets=offsets,
                       progress=view_progress, with_mu2=need_mu2,
@@ -874,17 +903,26 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
             diagnostics["cost_device"] = device
             c_mu1, c_mu2 = build_cost_volumes_batched(views, vals, disparities, shift_method=shift_method,
                                                       device=device, threads=_threads(config),
-                                                      budget_bytes=config.cost_batch_bytes, **kwargs)
+                                                      budget_bytes=config.cost_batch_bytes, luminance=lum, **kwargs)
         else:
             diagnostics["cost_device"] = "cpu (OpenCV)"
             c_mu1, c_mu2 = build_cost_volumes(views, vals, disparities, shift_method=shift_method,
                                               workers=_threads(config), **kwargs)
+        if lum is not None:  # the refinement's C_μ on the grey image (subpixel_detail_cost="luminance")
+            luminance_volume[0] = combine_costs(lum["c_mu1"], c_mu2, config.alpha_mu) if need_mu2 else lum["c_mu1"]
         if not need_mu2:
             return c_mu1
         out = combine_costs(c_mu1, c_mu2, config.alpha_mu)
         del c_mu1, c_mu2
         return out
 
+    detail_cost = _detail_cost(config, lf_n.validity is not None)
+    want_luminance = _wants_luminance(config, lf_n.validity is not None, min(h, w))
+    diagnostics["subpixel_detail_cost"] = detail_cost
+    if want_luminance and not _uses_batched_cost(config, shift_method):
+        raise DepthError("DepthConfig.subpixel_detail_cost='luminance' needs the batched cost stage "
+                         f"(shift_method phase, cubic or sinc and cost_backend 'batched'), not shift {shift_method!r}")
+    luminance_volume: list = [None]
     volume = timer.run("cost", cost)
     use_zncc = config.zncc_weight > 0 and min(h, w) >= config.zncc_min_size_px
     detail_share = None
@@ -913,6 +951,8 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
         detail_share = _detail_share(config, saturated_share) if config.subpixel else None  # its only use
         keep_c_mu = config.uncertainty or (config.subpixel and detail_share is not None)
         evidence_volume = volume if keep_c_mu else None
+        if detail_share is None:
+            luminance_volume[0] = None
         volume = timer.run("zncc", zncc)
     else:
         evidence_volume = None
@@ -925,6 +965,8 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
             guide = GuidedFilter(ref, config.filter_radius, config.filter_eps)  # one guide for both volumes
             out = filter_cost_volume(volume, guide, threads=_threads(config))
             ev = None if evidence_volume is None else filter_cost_volume(evidence_volume, guide, threads=_threads(config))
+            if luminance_volume[0] is not None:
+                luminance_volume[0] = filter_cost_volume(luminance_volume[0], guide, threads=_threads(config))
             return out, ev
 
         volume, evidence_volume = timer.run("filter", filtered)
@@ -966,7 +1008,8 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
         def refine_labels():
             share = detail_share  # set only where C_μ was kept for it (evidence_volume)
             diagnostics["subpixel_zncc_weight"] = (config.zncc_weight if use_zncc else 0.0) if share is None else share
-            detail = volume if share is None else _detail_volume(evidence_volume, volume, share / config.zncc_weight)
+            base = evidence_volume if luminance_volume[0] is None else luminance_volume[0]
+            detail = volume if share is None else _detail_volume(base, volume, share / config.zncc_weight)
             search = config.subpixel_search_labels if share is not None else (
                 config.subpixel_clipped_search_labels if config.subpixel_clipped_search_labels
                 and saturated_share() > config.subpixel_max_saturated_share else 0)

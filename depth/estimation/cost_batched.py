@@ -154,9 +154,9 @@ def plan_batches(n_labels: int, height: int, width: int, channels: int, max_shif
     return BatchPlan(views, labels, (hp, wp), channels, need(views, labels))
 
 
-def accumulator_count(with_mu2: bool, weighted: bool, split: bool) -> int:
-    """(L, H, W) float32 sums one worker holds: C_μ1 and the weights per half, C_μ2 once."""
-    return (1 + int(weighted)) * (2 if split else 1) + int(with_mu2)
+def accumulator_count(with_mu2: bool, weighted: bool, split: bool, luminance: bool = False) -> int:
+    """(L, H, W) float32 sums one worker holds: C_μ1 and the weights per half, C_μ2 and the grey C_μ1 once."""
+    return (1 + int(weighted)) * (2 if split else 1) + int(with_mu2) + int(luminance)
 
 
 class _Context:
@@ -164,13 +164,14 @@ class _Context:
 
     def __init__(self, torch, device, views, values, validity, disparities, offsets, tau1, tau2,
                  alpha_mu1, alpha_mu2, squared, max_shift, tau_ssd, sample_weights, view_weights,
-                 shift_method: str = "phase") -> None:
+                 shift_method: str = "phase", with_luminance: bool = False) -> None:
         self.torch = torch
         self.device = device
         u_n, v_n, h, w, _ = views.shape
         self.uc, self.vc = u_n // 2, v_n // 2
         self.h, self.w = h, w
         self.with_mu2 = values is not None
+        self.with_luminance = with_luminance
         self.has_validity = validity is not None
         # a weighted mean over the views when a weight map exists (validity, sample weights);
         # view weights alone scale each view's costs (and the normaliser) instead
@@ -343,7 +344,8 @@ class _Context:
 
         ``planes`` (B, Lb, C, H, W), ``lam`` (B, 1, 1, 1) or a float (a block of one view),
         ``fixed`` from :meth:`fixed_weights`, ``buf`` reused planes (a block of one pair).
-        Returns (cost1, cost2 or None, weight or None, factor or None): the costs (B, Lb, H, W)
+        Returns (cost1, cost2 or None, lum or None, weight or None, factor or None): the costs (B, Lb, H, W)
+        (``lum``: C_μ1 on the grey image, when asked for)
         before Eq. 6 and 9's common factors (``scale1``, ``scale2``, applied to the summed
         volumes), the weight (B, Lb, H, W; the view's validity at ``l + Δl`` times ``fixed``),
         whose sum over the views normalises them, and the factor that multiplies each cost as it
@@ -366,6 +368,10 @@ class _Context:
         sad = diff[:, :, :3].abs_()  # Eq. 7 x 3 (after the grey sum: abs_ is in place)
         cost1 = torch.add(sad[:, :, 0], sad[:, :, 1], out=None if buf is None else buf.cost1).add_(sad[:, :, 2])
         _weighted_sum(cost1.clamp_(max=3.0 * self.tau1), self.k_sad, grads[:, :, -1], self.k_g1)
+        lum = None
+        if self.with_luminance:  # Eq. 6 with the grey image's difference in place of RGB's SAD
+            lum = _weighted_sum(diff[:, :, nc].abs_().clamp_(max=3.0 * self.tau1), self.k_sad, grads[:, :, -1],
+                                self.k_g1)
         cost2 = None
         if self.with_mu2:
             cost2 = diff[:, :, 3].square_().clamp_(max=9.0 * self.tau_ssd)  # Eq. 10 x 9
@@ -375,7 +381,7 @@ class _Context:
             weight = (torch.clamp(planes[:, :, -1], 0.0, 1.0, out=None if buf is None else buf.weight).mul_(fixed)
                       if self.has_validity else fixed.expand(b, lb, -1, -1))
         factor = weight if weight is not None else fixed  # view weights of unweighted costs (or None)
-        return cost1, cost2, weight, factor
+        return cost1, cost2, lum, weight, factor
 
 
 class _PairBuffers:
@@ -400,23 +406,25 @@ class _PairBuffers:
 
 class _Accumulators:
     """One worker's sums: C_μ1 and the weights per half of the views (two halves when the
-    split labels are asked for, else one), C_μ2 over all views."""
+    split labels are asked for, else one), C_μ2 and the grey image's C_μ1 (when asked for) over
+    all views."""
 
-    def __init__(self, torch, shape, device, with_mu2: bool, weighted: bool) -> None:
+    def __init__(self, torch, shape, device, with_mu2: bool, weighted: bool, with_luminance: bool = False) -> None:
         self._new = lambda: torch.zeros(shape, dtype=torch.float32, device=device)
         self.weighted = weighted
         self.cost1: dict[int, object] = {}
         self.weight: dict[int, object] = {}
         self.cost2 = self._new() if with_mu2 else None
+        self.lum = self._new() if with_luminance else None
 
-    def add(self, half: int, labels: slice, cost1, cost2, weight, factor) -> None:
+    def add(self, half: int, labels: slice, cost1, cost2, lum, weight, factor) -> None:
         """Sum a block's costs (B, Lb, H, W), each times ``factor`` (None: 1), and weights."""
         if half not in self.cost1:
             self.cost1[half] = self._new()
             if self.weighted:
                 self.weight[half] = self._new()
         one = cost1.shape[0] == 1  # a block of one view: no sum over the views to make
-        for acc, cost in ((self.cost1[half], cost1), (self.cost2, cost2)):
+        for acc, cost in ((self.cost1[half], cost1), (self.cost2, cost2), (self.lum, lum)):
             if cost is None:
                 continue
             target = acc[labels]
@@ -464,9 +472,9 @@ def _accumulate_block(ctx: _Context, block: list[tuple[int, int]], half: int, n_
         labels = slice(k0, min(k0 + labels_per_block, n_labels))
         planes = (ctx.shifted_separable(prepared, block, labels) if ctx.separable
                   else ctx.shifted(prepared, du, dv, labels, buffers))
-        cost1, cost2, weight, factor = ctx.pair_costs(planes, lam, fixed, buffers)
+        cost1, cost2, lum, weight, factor = ctx.pair_costs(planes, lam, fixed, buffers)
         del planes
-        acc.add(half, labels, cost1, cost2, weight, factor)
+        acc.add(half, labels, cost1, cost2, lum, weight, factor)
 
 
 def build_cost_volumes_batched(
@@ -493,6 +501,7 @@ def build_cost_volumes_batched(
     budget_bytes: int = 256 * 2**20,
     plan: BatchPlan | None = None,
     progress: Callable[[int, int], None] | None = None,
+    luminance: dict | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """``C_μ1`` (Eq. 6) and ``C_μ2`` (Eq. 9), each (L, H, W) float32, computed in batches.
 
@@ -501,7 +510,11 @@ def build_cost_volumes_batched(
     odd-numbered views as the two halves), plus ``device`` (``"cpu"`` or ``"cuda"``, see
     :func:`resolve_device`), ``threads`` (CPU worker threads over the view blocks, each running
     torch single-threaded; default all cores), ``budget_bytes`` (peak memory of the stage, see
-    :func:`plan_batches`) or an explicit ``plan``.
+    :func:`plan_batches`) or an explicit ``plan``.  ``luminance``: a dict that receives, as
+    ``"c_mu1"``, C_μ1 with the grey image's truncated difference in place of the RGB SAD of Eq. 7
+    (the same gradient term, weights and normalisation; from the same shifted planes, one more
+    (L, H, W) sum), for a refinement that should not see per-view colour artefacts (a lenslet
+    decoder's demosaicing).
     """
     import torch
 
@@ -528,7 +541,8 @@ def build_cost_volumes_batched(
     split = split_labels is not None and len(offsets) >= 2
     if plan is None:
         plan = plan_batches(n_labels, h, w, channels, max_shift, len(offsets), budget_bytes, device,
-                            accumulator_count(with_mu2, validity is not None or sample_weights is not None, split))
+                            accumulator_count(with_mu2, validity is not None or sample_weights is not None, split,
+                                              luminance is not None))
     n_workers = 1 if device != "cpu" else max(1, min(int(threads or os.cpu_count() or 1), len(offsets)))
     halves = [offsets[0::2], offsets[1::2]] if split else [offsets]
     vb, lb = plan.views_per_block, plan.labels_per_block
@@ -544,11 +558,11 @@ def build_cost_volumes_batched(
         with torch.inference_mode():
             ctx = _Context(torch, device, views, values, validity, disparities, offsets, tau1, tau2, alpha_mu1,
                            alpha_mu2, gradient_norm == "squared", max_shift, tau_ssd, sample_weights, view_weights,
-                           shift_method)
+                           shift_method, luminance is not None)
 
             def accumulate(my_blocks) -> _Accumulators:
                 with torch.inference_mode():
-                    acc = _Accumulators(torch, (n_labels, h, w), device, with_mu2, ctx.weighted)
+                    acc = _Accumulators(torch, (n_labels, h, w), device, with_mu2, ctx.weighted, ctx.with_luminance)
                     buffers = _PairBuffers(torch, ctx) if device == "cpu" and vb == 1 and lb == 1 else None
                     for half, block in my_blocks:
                         _accumulate_block(ctx, block, half, n_labels, lb, acc, buffers)
@@ -567,18 +581,21 @@ def build_cost_volumes_batched(
             weight = ({half: sum(p.weight[half] for p in parts if half in p.weight) for half in range(len(halves))}
                       if ctx.weighted else None)
             cost2 = sum(p.cost2 for p in parts) if with_mu2 else None
+            lum = sum(p.lum for p in parts) if ctx.with_luminance else None
             del parts
             for half in cost1:  # Eq. 6 and 9's common factors (see _Context)
                 cost1[half].mul_(ctx.scale1)
             if cost2 is not None:
                 cost2.mul_(ctx.scale2)
+            if lum is not None:
+                lum.mul_(ctx.scale1)
             as_np = (lambda t: t.cpu().numpy())
             if split:
                 for key, half in (("a", 0), ("b", 1)):
                     split_labels[key] = half_labels(as_np(cost1[half]), as_np(weight[half]) if weight else None)
             c_mu1 = cost1[0] + cost1[1] if split else cost1[0]
             w_sum = (weight[0] + weight[1] if split else weight[0]) if weight else None
-            volumes = [c_mu1] + ([cost2] if with_mu2 else [])
+            volumes = [c_mu1] + ([cost2] if with_mu2 else []) + ([lum] if lum is not None else [])
             if w_sum is not None:  # the weighted mean over the views; 0 where no view sees the pixel
                 unseen = w_sum < 1e-6
                 w_sum.clamp_(min=1e-6)
@@ -597,4 +614,6 @@ def build_cost_volumes_batched(
     for vol in out:
         for k in range(n_labels):
             vol[k] = window_mean(vol[k], window_radius)
+    if luminance is not None:
+        luminance["c_mu1"] = out[-1]
     return out[0], (out[1] if with_mu2 else None)

@@ -180,3 +180,21 @@ def test_the_cost_stage_restores_torch_and_opencv_thread_counts():
     finally:
         torch.set_num_threads(before[0])
         cv2.setNumThreads(before[1])
+
+
+def test_the_luminance_cost_is_c_mu1_on_the_grey_image(rng):
+    """Grey views (R = G = B): Eq. 7's RGB SAD is 3 |Δ grey|, so the luminance C_μ1 equals C_μ1;
+    coloured views: they differ (and C_μ1 and C_μ2 are the same with or without it)."""
+    views, values, validity = _views(rng)
+    disps = np.linspace(-0.2, 0.8, 6)
+    grey = np.repeat(views.mean(axis=-1, keepdims=True), 3, axis=-1).astype(np.float32)
+    kwargs = dict(tau1=0.05, tau2=0.01, validity=validity, threads=1)
+    lum: dict = {}
+    c1, c2 = build_cost_volumes_batched(grey, values, disps, luminance=lum, **kwargs)
+    np.testing.assert_allclose(lum["c_mu1"], c1, rtol=1e-5, atol=1e-7)
+    lum = {}
+    c1_colour, c2_colour = build_cost_volumes_batched(views, values, disps, luminance=lum, **kwargs)
+    plain1, plain2 = build_cost_volumes_batched(views, values, disps, **kwargs)
+    np.testing.assert_array_equal(c1_colour, plain1)
+    np.testing.assert_array_equal(c2_colour, plain2)
+    assert np.abs(lum["c_mu1"] - c1_colour).max() > 1e-3

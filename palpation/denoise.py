@@ -204,15 +204,18 @@ def _gain(spec: _Spectrum, noise: NoiseSpectrum, mean_noise: NoiseSpectrum | Non
 
 
 def denoise_wiener(z: np.ndarray, noise: NoiseSpectrum | float | None = None,
-                   patch_cells: int | None = None) -> np.ndarray:
+                   patch_cells: int | None = None, pilot: str = "threshold") -> np.ndarray:
     """Wiener filter of a height map (float64, unit of ``z``).
 
     ``noise``: a :class:`NoiseSpectrum`, a white-noise standard deviation, or ``None`` for
     the spectral estimate of :func:`estimate_noise_spectrum`.  ``patch_cells``: the locally
     adaptive filter of :mod:`palpation.local_wiener` with patches of that side (cells);
-    ``None``: one Wiener filter for the whole map.
+    ``None``: one Wiener filter for the whole map.  ``pilot``: the local filter's first stage,
+    ``"threshold"`` or ``"learned"`` (:data:`palpation.local_wiener.PILOTS`; the learned one
+    takes the estimated level as every cell's sigma).
     """
     z = np.asarray(z, dtype=np.float64)
+    _check_pilot(pilot)
     if noise is None:
         noise = estimate_noise_spectrum(z)
     elif not isinstance(noise, NoiseSpectrum):
@@ -222,9 +225,16 @@ def denoise_wiener(z: np.ndarray, noise: NoiseSpectrum | float | None = None,
     if patch_cells is not None:
         from palpation.local_wiener import denoise_local
 
-        return denoise_local(z, noise.std_m, noise.correlation_cells, patch_cells)
+        return denoise_local(z, noise.std_m, noise.correlation_cells, patch_cells, pilot=pilot)
     spec = _Spectrum(z)
     return spec.filtered(_gain(spec, noise))
+
+
+def _check_pilot(pilot: str) -> None:
+    from palpation.local_wiener import PILOTS
+
+    if pilot not in PILOTS:
+        raise ValueError(f"pilot must be one of {', '.join(PILOTS)}, got {pilot!r}")
 
 
 def claim_scale(z: np.ndarray, z_std_m: np.ndarray) -> float:
@@ -247,7 +257,8 @@ def claim_scale(z: np.ndarray, z_std_m: np.ndarray) -> float:
 
 
 def denoise_with_std(z: np.ndarray, z_std_m: np.ndarray, correlation_cells: float | None = None,
-                     check_claim: bool = True, patch_cells: int | None = None) -> np.ndarray:
+                     check_claim: bool = True, patch_cells: int | None = None,
+                     pilot: str = "threshold") -> np.ndarray:
     """Locally stationary Wiener filter driven by each cell's 1σ uncertainty ``z_std_m``.
 
     ``correlation_cells``: the error's correlation length; ``None`` fits it to the spectrum
@@ -259,8 +270,11 @@ def denoise_with_std(z: np.ndarray, z_std_m: np.ndarray, correlation_cells: floa
     ``z_std_m = 0`` keeps its height exactly (only the levels some cell needs are evaluated).
     ``patch_cells``: each level filtered by the locally adaptive filter of
     :mod:`palpation.local_wiener` (patches of that side); ``None``: the global Wiener filter.
+    ``pilot``: the local filter's first stage, ``"threshold"`` or ``"learned"``; the learned one
+    is computed once, with the (checked) ``z_std_m`` as its noise map, and serves every level.
     """
     z = np.asarray(z, dtype=np.float64)
+    _check_pilot(pilot)
     std = np.asarray(z_std_m, dtype=np.float64)
     top = float(std.max()) if std.size else 0.0
     if not top > 0 or min(z.shape) < 4:
@@ -280,6 +294,10 @@ def denoise_with_std(z: np.ndarray, z_std_m: np.ndarray, correlation_cells: floa
     lower = np.floor(position).astype(int)
     frac = position - lower
     needed = set(np.unique(lower).tolist()) | {k + 1 for k in np.unique(lower[frac > 0]).tolist()}
+    if patch_cells is not None and pilot == "learned":
+        from palpation.learned_pilot import learned_pilot
+
+        pilot = learned_pilot(z, std)
 
     def filtered(k: int) -> np.ndarray:
         if k == 0 or k not in needed:
@@ -287,7 +305,7 @@ def denoise_with_std(z: np.ndarray, z_std_m: np.ndarray, correlation_cells: floa
         if patch_cells is not None:
             from palpation.local_wiener import denoise_local
 
-            return denoise_local(z, float(levels[k]), corr, patch_cells)
+            return denoise_local(z, float(levels[k]), corr, patch_cells, pilot=pilot)
         return spec.filtered(_gain(spec, NoiseSpectrum(float(levels[k]), corr), mean_noise))
 
     previous = z

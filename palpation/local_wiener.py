@@ -20,13 +20,17 @@ cells has the autocorrelation ``sigma^2 exp(-d^2 / 4 l^2)`` (separable), so the 
 coefficient ``(k, m)`` is ``sigma^2 (c_k' R c_k)(c_m' R c_m)`` with ``c_k`` the DCT basis vector.
 Correlated error, whose power lies in the patch's low coefficients, is told from texture by how
 much it stands out *there*, not by the map's average.
+
+The first stage can be replaced (``pilot=``, :data:`PILOTS`): ``"learned"`` takes the estimate of
+a small CNN trained on the project's generated skin (:mod:`palpation.learned_pilot`), a prior on
+skin that the thresholding of one noisy patch does not have; the second stage is the same.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["denoise_local", "dct_basis", "patch_cells", "patch_stride", "coefficient_variance", "PATCH_MM", "HARD_THRESHOLD"]
+__all__ = ["denoise_local", "threshold_pilot", "PILOTS", "DEFAULT_PILOT", "dct_basis", "patch_cells", "patch_stride", "coefficient_variance", "PATCH_MM", "HARD_THRESHOLD"]
 
 #: Side of a patch on the skin, mm.  Chosen on the tuning surfaces only (``force_choices.md``:
 #: 1-4 mm at 30, 80 and 100 µm grids, 25 µm correlated error; and white / correlated error at
@@ -128,34 +132,70 @@ def _pass(padded: np.ndarray, n: int, step: int, gain_of, basis: np.ndarray) -> 
     return (out / np.maximum(weight, 1e-300)).reshape(height, width)
 
 
-def denoise_local(z: np.ndarray, std_m: float, correlation_cells: float, n: int,
-                  pilot: np.ndarray | None = None) -> np.ndarray:
-    """Two-stage sliding-window DCT Wiener filter of ``z`` (float64, unit of ``z``) for error of
-    ``std_m`` rms correlated over ``correlation_cells`` (see the module docstring); ``n``: the
-    patch side, cells (reduced to the map's smaller side).
+#: The first stage's estimates :func:`denoise_local` can use: ``"threshold"`` (hard thresholding
+#: of each patch's DCT, its own) or ``"learned"`` (:func:`palpation.learned_pilot.learned_pilot`,
+#: a CNN trained on the project's generated skin; imports torch).
+PILOTS = ("threshold", "learned")
+#: The pilot used when none is named (``SurfaceParams.pilot``, ``--pilot``).
+DEFAULT_PILOT = "threshold"
 
-    ``pilot``: a map (shape of ``z``) whose patches stand in for the first stage's estimate.
-    Given the clean surface this is the *oracle* local Wiener filter (Dabov et al. 2007's
-    "oracle" second step): an upper bound of what the filter could do with a perfect pilot,
-    for benchmarks only (``palpation.bench_force_bound``)."""
-    z = np.asarray(z, dtype=np.float64)
+
+def _setup(z: np.ndarray, std_m: float, correlation_cells: float, n: int):
+    """Patch side (reduced to the map), stride, DCT basis and per-coefficient noise variance."""
     n = int(min(n, min(z.shape)))
-    if not std_m > 0 or n < 4:
-        return z.copy()
-    step = patch_stride(n)
-    basis = dct_basis(n)
-    variance = coefficient_variance(n, correlation_cells) * std_m ** 2
+    return n, patch_stride(n), dct_basis(n), coefficient_variance(n, correlation_cells) * std_m ** 2
+
+
+def _hard_pass(padded: np.ndarray, n: int, step: int, basis: np.ndarray, variance: np.ndarray) -> np.ndarray:
+    """The first stage on the padded map: coefficients under :data:`HARD_THRESHOLD` noise sigmas zeroed."""
     threshold = HARD_THRESHOLD * np.sqrt(variance)
-    padded = np.pad(z, n, mode="reflect")
 
     def hard(coeffs, _rows):
         keep = np.abs(coeffs) > threshold
         keep[:, :, 0, 0] = True  # the patch's mean is not noise's to remove
         return coeffs * keep, 1.0 / np.maximum(keep.sum(axis=(2, 3)), 1)
 
-    if pilot is None:
-        pilot = _pass(padded, n, step, hard, basis)
+    return _pass(padded, n, step, hard, basis)
+
+
+def threshold_pilot(z: np.ndarray, std_m: float, correlation_cells: float, n: int) -> np.ndarray:
+    """The filter's own first stage alone (hard thresholding of each patch's DCT; float64, unit of
+    ``z``): what :func:`denoise_local` uses as its pilot with ``pilot="threshold"``."""
+    z = np.asarray(z, dtype=np.float64)
+    n, step, basis, variance = _setup(z, std_m, correlation_cells, n)
+    if not std_m > 0 or n < 4:
+        return z.copy()
+    return _hard_pass(np.pad(z, n, mode="reflect"), n, step, basis, variance)[n:-n, n:-n]
+
+
+def denoise_local(z: np.ndarray, std_m: float, correlation_cells: float, n: int,
+                  pilot: np.ndarray | str | None = None) -> np.ndarray:
+    """Two-stage sliding-window DCT Wiener filter of ``z`` (float64, unit of ``z``) for error of
+    ``std_m`` rms correlated over ``correlation_cells`` (see the module docstring); ``n``: the
+    patch side, cells (reduced to the map's smaller side).
+
+    ``pilot``: the first stage's estimate.  ``None`` or ``"threshold"``: hard thresholding (the
+    filter's own); ``"learned"``: :func:`palpation.learned_pilot.learned_pilot` with ``std_m`` as
+    every cell's sigma (loads torch and the shipped weights); a map (shape of ``z``, metres when
+    ``z`` is): its patches stand in for the first stage.  Given the clean surface this is the
+    *oracle* local Wiener filter (Dabov et al. 2007's "oracle" second step): an upper bound of
+    what the filter could do with a perfect pilot, for benchmarks only
+    (``palpation.bench_force_bound``).  The second stage, the empirical Wiener gain on the data,
+    is the same for every pilot."""
+    z = np.asarray(z, dtype=np.float64)
+    if isinstance(pilot, str) and pilot not in PILOTS:
+        raise ValueError(f"denoise_local: pilot must be one of {PILOTS} or a map, got {pilot!r}")
+    n, step, basis, variance = _setup(z, std_m, correlation_cells, n)
+    if not std_m > 0 or n < 4:
+        return z.copy()
+    padded = np.pad(z, n, mode="reflect")
+    if pilot is None or (isinstance(pilot, str) and pilot == "threshold"):
+        pilot = _hard_pass(padded, n, step, basis, variance)
     else:
+        if isinstance(pilot, str):  # "learned"
+            from palpation.learned_pilot import learned_pilot
+
+            pilot = learned_pilot(z, std_m)
         if np.shape(pilot) != z.shape:
             raise ValueError(f"denoise_local: pilot has shape {np.shape(pilot)}, z has {z.shape}")
         pilot = np.pad(np.asarray(pilot, dtype=np.float64), n, mode="reflect")

@@ -355,6 +355,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tip-radius-um", type=float, default=None, help="rendering under test: tip radius, µm (default 50)")
     parser.add_argument("--denoise", choices=("wiener", "spectral", "global", "white", "none"), default="wiener",
                         help="rendering under test: noise rejection (default wiener)")
+    parser.add_argument("--pilot", choices=("threshold", "learned"), default=None,
+                        help="rendering under test: first stage of the wiener denoising: threshold (hard thresholding) or learned "
+                             "(a small CNN trained on generated skin; loads torch); default: the surface's default")
     parser.add_argument("--passband-cyc-per-mm", type=float, default=5.0,
                         help="rendering under test: band limit on the skin, cycles/mm (default 5; 0: none)")
     parser.add_argument("--no-passivity", action="store_true",
@@ -386,7 +389,8 @@ def run(args: argparse.Namespace) -> int:
 
     tip_um = DEFAULT_TIP_RADIUS_M * 1e6 if args.tip_radius_um is None else non_negative("--tip-radius-um", args.tip_radius_um, "µm")
     passband = non_negative("--passband-cyc-per-mm", args.passband_cyc_per_mm, "cycles/mm")
-    params = SurfaceParams(tip_radius_m=tip_um * 1e-6, denoise=args.denoise, passband_cyc_per_mm=passband or None)
+    params = SurfaceParams(tip_radius_m=tip_um * 1e-6, denoise=args.denoise, passband_cyc_per_mm=passband or None,
+                           **({"pilot": args.pilot} if getattr(args, "pilot", None) else {}))
     result = bench_noise(args.heightfield, args.noise, args.levels_um, args.speeds_mm_s, args.spacings_um,
                          args.profiles, progress=not args.quiet, surface_params=params,
                          passivity=not args.no_passivity, workers=int(positive("--jobs", args.jobs, "processes")))

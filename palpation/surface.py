@@ -51,7 +51,7 @@ import numpy as np
 from scipy import ndimage
 
 from palpation.denoise import denoise_wiener, denoise_with_std, estimate_noise_spectrum, estimate_noise_std
-from palpation.local_wiener import patch_cells
+from palpation.local_wiener import DEFAULT_PILOT, PILOTS, patch_cells
 from palpation.params import non_negative, positive
 from palpation.tip import tip_surface
 
@@ -79,17 +79,24 @@ class SurfaceParams:
     passband_cyc_per_mm : float or None
         Top of the kept band on the skin, cycles/mm (default 5); nothing above 1.5 times it
         is rendered.  ``None`` disables the band limit.
+    pilot : str
+        First stage of the locally adaptive filter (``denoise="wiener"`` or ``"spectral"``):
+        ``"threshold"`` (hard thresholding) or ``"learned"`` (a CNN's estimate of the clean skin,
+        :mod:`palpation.learned_pilot`; loads torch).  Default :data:`palpation.local_wiener.DEFAULT_PILOT`.
     """
 
     tip_radius_m: float = DEFAULT_TIP_RADIUS_M
     denoise: str = "wiener"
     passband_cyc_per_mm: float | None = 5.0
+    pilot: str = DEFAULT_PILOT
 
     def __post_init__(self) -> None:
         non_negative("SurfaceParams.tip_radius_m", self.tip_radius_m, "m")
         positive("SurfaceParams.passband_cyc_per_mm", self.passband_cyc_per_mm, "cycles/mm", optional=True)
         if self.denoise not in DENOISE_METHODS:
             raise ValueError(f"SurfaceParams.denoise must be one of {DENOISE_METHODS}, got {self.denoise!r}")
+        if self.pilot not in PILOTS:
+            raise ValueError(f"SurfaceParams.pilot must be one of {PILOTS}, got {self.pilot!r}")
 
 
 def denoised_heights(z: np.ndarray, params: SurfaceParams, z_std_m: np.ndarray | None,
@@ -102,9 +109,10 @@ def denoised_heights(z: np.ndarray, params: SurfaceParams, z_std_m: np.ndarray |
     out = np.asarray(z, dtype=np.float64)
     patch = patch_cells(spacing_m)
     if params.denoise in ("wiener", "global") and z_std_m is not None:
-        return denoise_with_std(out, z_std_m, patch_cells=patch if params.denoise == "wiener" else None)
+        return denoise_with_std(out, z_std_m, patch_cells=patch if params.denoise == "wiener" else None,
+                                pilot=params.pilot)
     if params.denoise in ("wiener", "spectral"):
-        return denoise_wiener(out, patch_cells=patch)
+        return denoise_wiener(out, patch_cells=patch, pilot=params.pilot)
     if params.denoise == "global":
         return denoise_wiener(out)
     if params.denoise == "white":

@@ -57,6 +57,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--denoise", choices=("wiener", "spectral", "global", "white", "none"), default="wiener",
                         help="surface noise rejection (default wiener: the file's z_std_m if it has one, "
                              "else a spectral estimate of correlated error)")
+    parser.add_argument("--pilot", choices=("threshold", "learned"), default=None,
+                        help="first stage of the wiener denoising: threshold (hard thresholding) or learned "
+                             "(a small CNN trained on generated skin; loads torch); default: the surface's default")
     parser.add_argument("--reference-heightfield", metavar="FILE.npz", default=None,
                         help="the true skin: fidelity and in-band force error are measured against it")
     parser.add_argument("--out", default="palpation-out", metavar="DIR", help="output folder (default palpation-out/)")
@@ -175,7 +178,8 @@ def build_session(args: argparse.Namespace) -> dict:
     try:
         scene = place_heightfield(hf, info, scale=opts.scale or DEFAULT_SCALE,
                                   height_gain=opts.height_gain or DEFAULT_HEIGHT_GAIN)
-        surface_params = SurfaceParams(tip_radius_m=opts.tip_radius_um * 1e-6, denoise=args.denoise)
+        surface_params = SurfaceParams(tip_radius_m=opts.tip_radius_um * 1e-6, denoise=args.denoise,
+                                       **({"pilot": args.pilot} if getattr(args, "pilot", None) else {}))
         surface = build_surface(hf, scene, surface_params)
         params = RenderParams(stiffness_n_per_m=opts.stiffness_n_per_mm * 1e3, damping_n_s_per_m=opts.damping_n_s_per_m,
                               mu_static=opts.mu_static, mu_kinetic=opts.mu_kinetic)

@@ -9,7 +9,8 @@ photometric    flat-fielding of every view against the centre (parallax-aware), 
                per-sample weights (saturated, black, specular), bad views left out with a warning
 guide          optional: the guide image of the cost-slice filter and the texture mask, ``config.guide``
                (e.g. ``"cgan"``, the paper's CGAN output) applied to the input's centre view
-               (default None: the matched centre view)
+               (default None: the matched centre view); after ``normalise="cgan_shared"`` the
+               normalise stage hands it the generator's output of that view (no second pass)
 value          HSV V channel of every view, bilateral-filtered (input of Eq. 9)
 cost           C_μ1 (Eq. 6) and C_μ2 (Eq. 9) with the phase shift of Eq. 5, then C_μ (Eq. 11)
 zncc           a ZNCC term mixed into C_μ (``zncc_weight``; ``depth.estimation.zncc``)
@@ -31,6 +32,7 @@ Every parameter is a field of :class:`DepthConfig` with its default and where it
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import time
@@ -50,7 +52,8 @@ from depth.estimation.guided import GuidedFilter
 from depth.lightfield.model import LightField
 from depth.lightfield.strips import run_strips
 from depth.illumination.normalise import METHODS as NORMALISE_METHODS
-from depth.illumination.normalise import normalise_lightfield, normalise_views
+from depth.illumination.normalise import (CENTRE_METHODS, GENERATOR_METHODS, PASS_METHODS,
+                                          normalise_lightfield_with_centre_pass, normalise_views)
 from depth.estimation.optimize import (confident_labels, eq12_energy, filter_cost_volume, graph_cut, subpixel_refine,
                             weighted_median_filter)
 from depth.estimation.refine import HOLE_FILL_MODES, hole_fill, texture_mask
@@ -503,8 +506,7 @@ def _check_input(lf: LightField, config: DepthConfig, n_labels: int) -> None:
         raise DepthError(f"depth needs at least 3 views (a centre and two others), got {u}x{v}")
     if h < 16 or w < 16:
         raise DepthError(f"views of {h}x{w} px are too small for depth estimation (at least 16x16)")
-    device = _cost_device(config) if _uses_batched_cost(config) else "cpu"
-    need = _cost_stage_bytes(lf, config, n_labels, device) + 2 * lf.views.nbytes
+    need = _peak_bytes(lf, config, n_labels)
     if need > config.max_memory_bytes:
         raise DepthError(
             f"depth estimation of {h}x{w} px views with {n_labels} labels needs about "
@@ -513,19 +515,59 @@ def _check_input(lf: LightField, config: DepthConfig, n_labels: int) -> None:
 
 
 def estimated_peak_bytes(lf: LightField, config: DepthConfig | None = None) -> int:
-    """What :func:`estimate` expects to hold at its peak for ``lf`` (bytes), as checked before it starts."""
+    """What :func:`estimate` expects to hold at its peak for ``lf`` (bytes), as checked before it starts:
+    the larger of the cost stage (with the stages after it) and the CGAN generator's passes of a CGAN
+    ``guide`` / ``normalise`` (:func:`depth.illumination.cgan.generator_peak_bytes`), plus the input
+    and the normalised views."""
     config = config or DepthConfig()
-    n_labels = label_count(lf, config)
+    return _peak_bytes(lf, config, label_count(lf, config))
+
+
+def _generator_config(options: dict[str, Any]) -> Any:
+    """The architecture of the CGAN generator that ``options`` (``weights=``) name; the bundled
+    architecture where the file cannot be read (the stage that loads it says why)."""
+    from depth.illumination.cgan import CGANWeightsError, GeneratorConfig, cached_generator
+
+    try:
+        return cached_generator(options.get("weights")).config
+    except CGANWeightsError:
+        return GeneratorConfig()
+
+
+def _generator_stage_bytes(lf: LightField, config: DepthConfig) -> int:
+    """Peak bytes of the CGAN generator's passes beyond the views (estimate): its activations on the
+    centre view (``guide``, ``normalise="cgan_shared"``) or on a batch of views (``normalise`` "cgan",
+    "fusion"), :func:`depth.illumination.cgan.generator_peak_bytes`; 0 without the generator.  The
+    normalise and guide stages run one after the other and before the cost stage, which each frees."""
+    from depth.illumination.cgan import generator_peak_bytes
+
+    u, v, h, w, _ = lf.views.shape
+    passes = []  # (options naming the weights, views at once)
+    if config.normalise in GENERATOR_METHODS:
+        batch = 1 if config.normalise in CENTRE_METHODS else min(u * v, int(config.normalise_options.get("batch_size", 8)))
+        passes.append((config.normalise_options, batch))
+    if config.guide in GENERATOR_METHODS:  # applied to the centre view alone
+        passes.append((config.guide_options, 1))
+    return max((generator_peak_bytes(_generator_config(options), h, w, n) for options, n in passes), default=0)
+
+
+def _peak_bytes(lf: LightField, config: DepthConfig, n_labels: int) -> int:
+    """What :func:`estimate` holds at its peak (estimate): the larger of the CGAN's passes and the cost
+    stage (with the stages after it), beside the input and the normalised views."""
     device = _cost_device(config) if _uses_batched_cost(config) else "cpu"
-    return _cost_stage_bytes(lf, config, n_labels, device) + 2 * lf.views.nbytes
+    stages = max(_generator_stage_bytes(lf, config), _cost_stage_bytes(lf, config, n_labels, device))
+    return stages + 2 * lf.views.nbytes
 
 
-def _detail_share(config: DepthConfig, saturated_share: float) -> float | None:
+def _detail_share(config: DepthConfig, saturated_share: Callable[[], float]) -> float | None:
     """The ZNCC share of the sub-label refinement's volume; None where it is the matched volume
-    (``subpixel_zncc_weight`` None or the cut's own share, no ZNCC term, or clipped views)."""
+    (``subpixel_zncc_weight`` None or the cut's own share, no ZNCC term, or clipped views).
+    ``saturated_share()`` (the share of clipped samples) is called only when the other rules leave
+    the choice to it: it is a pass over the whole light field."""
     share = config.subpixel_zncc_weight
-    if (share is None or config.zncc_weight <= 0 or math.isclose(share, config.zncc_weight)
-            or saturated_share > config.subpixel_max_saturated_share):
+    if share is None or config.zncc_weight <= 0 or math.isclose(share, config.zncc_weight):
+        return None
+    if saturated_share() > config.subpixel_max_saturated_share:
         return None
     return float(share)
 
@@ -649,10 +691,12 @@ def _coarse(lf_n: LightField, config: DepthConfig, offsets: list[tuple[int, int]
 
 def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_stages=False):
     def normalise():
-        out = normalise_lightfield(lf, config.normalise, **config.normalise_options)
-        return _auto_exposure(out, diagnostics) if config.auto_exposure else out
+        out, centre_pass = normalise_lightfield_with_centre_pass(lf, config.normalise, **config.normalise_options)
+        return (_auto_exposure(out, diagnostics) if config.auto_exposure else out), centre_pass
 
-    lf_n = timer.run("normalise", normalise)
+    # centre_pass: the generator's output of the input's centre view where the normalisation ran it
+    # ("cgan_shared"), for a CGAN guide of the same view and weights (the chain runs the generator once)
+    lf_n, centre_pass = timer.run("normalise", normalise)
     views = lf_n.views
     u_n, v_n, h, w, _ = views.shape
     offsets = _view_offsets(lf_n, config.view_radius)
@@ -727,20 +771,26 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
         tau1, tau2, tau_ssd = config.tau1, config.tau2, config.tau1
     diagnostics.update(tau1=tau1, tau2=tau2, tau_ssd=tau_ssd)
     shift_method = config.shift_method
-    saturated_share = 0.0  # measured where a rule needs it: the "auto" shift, the detail refinement
-    if shift_method == "auto" or (config.subpixel and config.subpixel_zncc_weight is not None):
-        saturated_share = float(np.mean(channel_max(lf_n.views) >= SATURATION_LEVEL))
-        diagnostics["saturated_share"] = saturated_share
+    @functools.cache
+    def saturated_share() -> float:
+        """The share of clipped samples: one pass over the whole light field, made the first time a
+        rule asks (the "auto" shift, the detail refinement's share), at most once."""
+        share = float(np.mean(channel_max(lf_n.views) >= SATURATION_LEVEL))
+        diagnostics["saturated_share"] = share
+        return share
+
     if shift_method == "auto":
-        shift_method = "cubic" if saturated_share > config.auto_cubic_saturated_share else "phase"
+        shift_method = "cubic" if saturated_share() > config.auto_cubic_saturated_share else "phase"
     diagnostics["shift_method"] = shift_method
     ref = views[lf_n.centre_index]
     if config.guide is not None:
         def guide():
             centre = _exposed_centre_view(lf, config.auto_exposure)
-            return normalise_views(centre[None], config.guide, **config.guide_options)[0]
+            known = {"centre_pass": centre_pass} if centre_pass is not None and config.guide in PASS_METHODS else {}
+            return normalise_views(centre[None], config.guide, **config.guide_options, **known)[0]
 
         ref = timer.run("guide", guide)
+    centre_pass = None  # the guide has run: the pass is not held through the cost stage
 
     def values():
         out = np.empty((u_n, v_n, h, w), np.float32)
@@ -812,7 +862,7 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
             return blend_zncc(volume, c_zncc, config.zncc_weight)
 
         # the paper's C_μ, kept for z_std_m's evidence and the detail-keeping sub-label refinement
-        detail_share = _detail_share(config, saturated_share)
+        detail_share = _detail_share(config, saturated_share) if config.subpixel else None  # its only use
         keep_c_mu = config.uncertainty or (config.subpixel and detail_share is not None)
         evidence_volume = volume if keep_c_mu else None
         volume = timer.run("zncc", zncc)

@@ -78,7 +78,8 @@ def _target_case(spacings, quiet: bool) -> list[dict]:
         says = as_hf(z, z_std_m=np.full(z.shape, LEVEL_M, np.float32))
         variants = [(f"{p}, blind", noisy, SurfaceParams(pilot=p)) for p in PILOTS]
         variants += [(f"{p}, says z_std_m", says, SurfaceParams(pilot=p)) for p in PILOTS]
-        variants += [("learned pilot alone (no Wiener stage)", as_hf(learned_pilot(z, LEVEL_M)), flat),
+        variants += [("learned pilot alone (no Wiener stage)",
+                      as_hf(learned_pilot(z, LEVEL_M, CORRELATION_CELLS, patch_cells(hf.spacing_m))), flat),
                      ("oracle local (clean pilot)", as_hf(denoise_local(z, LEVEL_M, CORRELATION_CELLS,
                                                                         patch_cells(hf.spacing_m), pilot=hf.z)), flat)]
         for name, surface, params in variants:
@@ -135,7 +136,7 @@ def _timing(repeat: int = 2) -> list[dict]:
     for side in (400, 2000):
         reps = -(-side // base.shape[0])
         z = np.tile(base, (reps, reps))[:side, :side]
-        runs = {"learned": lambda: learned_pilot(z, LEVEL_M),
+        runs = {"learned": lambda: learned_pilot(z, LEVEL_M, CORRELATION_CELLS, patch_cells(30e-6)),
                 "threshold": lambda: threshold_pilot(z, LEVEL_M, CORRELATION_CELLS, patch_cells(30e-6))}
         for name, run in runs.items():
             cpu, wall = float("inf"), float("inf")

@@ -297,7 +297,7 @@ def denoise_with_std(z: np.ndarray, z_std_m: np.ndarray, correlation_cells: floa
     if patch_cells is not None and pilot == "learned":
         from palpation.learned_pilot import learned_pilot
 
-        pilot = learned_pilot(z, std)
+        pilot = learned_pilot(z, std, corr, patch_cells)
 
     def filtered(k: int) -> np.ndarray:
         if k == 0 or k not in needed:

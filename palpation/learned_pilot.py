@@ -11,9 +11,10 @@ error): it knows what skin looks like.  Its output only *chooses the gains*; the
 still filters the data, so a pilot that is wrong costs a gain, not a made-up furrow.
 
 The network sees the map's high-pass (``z`` minus its Gaussian low-pass of
-:data:`HIGHPASS_CELLS`, the dome) in units of the noise level and the per-cell noise map
-(FFDNet-style): :func:`network_inputs`.  It returns the noise in units of each cell's own sigma,
-so a cell that says it is clean (sigma 0) keeps its height exactly.  torch is imported only here,
+:data:`HIGHPASS_CELLS`, the dome) in units of the noise level, the per-cell noise map
+(FFDNet-style) and what the threshold pilot would remove (:func:`network_inputs`): it *refines*
+the threshold pilot with what it learned of skin.  It returns a correction in units of each
+cell's own sigma, so a cell that says it is clean (sigma 0) keeps its height exactly.  torch is imported only here,
 when this pilot is used.
 """
 
@@ -50,15 +51,21 @@ def pilot_weights_path() -> Path:
     return ASSETS_DIR.joinpath(*WEIGHTS_PARTS)
 
 
-def network_inputs(z: np.ndarray, sigma_m: np.ndarray) -> tuple[np.ndarray, float]:
-    """The network's two input channels (float32, (2, H, W)) and the level ``sigma_ref`` they are
-    normalised by: ``z``'s high-pass over ``sigma_ref`` and ``sigma_m / sigma_ref``;
-    ``sigma_ref`` = the rms of ``sigma_m``, at least :data:`SIGMA_FLOOR_M` (metres)."""
+def network_inputs(z: np.ndarray, sigma_m: np.ndarray, correlation_cells: float, n: int) -> tuple[np.ndarray, float]:
+    """The network's three input channels (float32, (3, H, W)) and the level ``sigma_ref`` they
+    are normalised by: ``z``'s high-pass over ``sigma_ref``, ``sigma_m / sigma_ref``, and
+    ``(z - t) / sigma_ref`` with ``t`` the threshold pilot
+    (:func:`palpation.local_wiener.threshold_pilot` at ``sigma_ref``, ``correlation_cells``,
+    patches of ``n`` cells); ``sigma_ref`` = the rms of ``sigma_m``, at least
+    :data:`SIGMA_FLOOR_M` (metres)."""
+    from palpation.local_wiener import threshold_pilot
+
     z = np.asarray(z, dtype=np.float64)
     sigma = np.broadcast_to(np.asarray(sigma_m, dtype=np.float64), z.shape)
     ref = max(float(np.sqrt(np.mean(sigma ** 2))), SIGMA_FLOOR_M)
     high = z - ndimage.gaussian_filter(z, HIGHPASS_CELLS, mode="reflect")
-    return np.stack([high / ref, sigma / ref]).astype(np.float32), ref
+    removed = z - threshold_pilot(z, ref, correlation_cells, n)
+    return np.stack([high / ref, sigma / ref, removed / ref]).astype(np.float32), ref
 
 
 @functools.lru_cache(maxsize=4)
@@ -101,7 +108,8 @@ def _run_tiled(net, x: np.ndarray) -> np.ndarray:
     return out
 
 
-def learned_pilot(z: np.ndarray, sigma_m: np.ndarray | float, weights: str | os.PathLike | None = None) -> np.ndarray:
+def learned_pilot(z: np.ndarray, sigma_m: np.ndarray | float, correlation_cells: float, n: int,
+                  weights: str | os.PathLike | None = None) -> np.ndarray:
     """The learned estimate of the clean surface under ``z`` (float64, metres).
 
     Parameters
@@ -111,14 +119,18 @@ def learned_pilot(z: np.ndarray, sigma_m: np.ndarray | float, weights: str | os.
     sigma_m : float or (H, W) array
         Each cell's noise standard deviation, metres (the map's ``z_std_m``, or the filter's own
         blind estimate as one number).  Where it is 0 the height is returned unchanged.
+    correlation_cells : float
+        The error's correlation length, cells (the filter's own estimate), for the threshold pilot.
+    n : int
+        Patch side of the threshold pilot, cells (:func:`palpation.local_wiener.patch_cells`).
     weights : path, optional
         Weights file (default the shipped ``assets/pilot/pilot_net.pt``).
 
     Returns
     -------
-    ``z - sigma * n``, ``n`` the network's estimate of the noise in units of each cell's sigma
-    (soft-clipped to 4).  Deterministic for a given machine (inference on
-    :data:`INFERENCE_THREADS` threads).
+    ``z - sigma * (e + c)``: ``e`` the error the threshold pilot removes and ``c`` the network's
+    correction of it, in units of each cell's sigma (``c`` soft-clipped to 4).  Deterministic for a
+    given machine (inference on :data:`INFERENCE_THREADS` threads).
     """
     z = np.asarray(z, dtype=np.float64)
     if z.ndim != 2 or min(z.shape) < 4:
@@ -127,9 +139,9 @@ def learned_pilot(z: np.ndarray, sigma_m: np.ndarray | float, weights: str | os.
     if not np.any(sigma > 0):
         return z.copy()
     net = load_pilot(weights)
-    x, _ = network_inputs(z, sigma)
+    x, _ = network_inputs(z, sigma, correlation_cells, n)
     from depth.lightfield.strips import library_threads
 
     with library_threads(torch_threads=INFERENCE_THREADS):
         noise = _run_tiled(net, x)
-    return z - sigma * noise
+    return z - sigma * (x[2] + noise)

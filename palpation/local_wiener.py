@@ -176,7 +176,7 @@ def denoise_local(z: np.ndarray, std_m: float, correlation_cells: float, n: int,
 
     ``pilot``: the first stage's estimate.  ``None`` or ``"threshold"``: hard thresholding (the
     filter's own); ``"learned"``: :func:`palpation.learned_pilot.learned_pilot` with ``std_m`` as
-    every cell's sigma (loads torch and the shipped weights); a map (shape of ``z``, metres when
+    every cell's sigma (the threshold pilot refined by a CNN; loads torch and the shipped weights); a map (shape of ``z``, metres when
     ``z`` is): its patches stand in for the first stage.  Given the clean surface this is the
     *oracle* local Wiener filter (Dabov et al. 2007's "oracle" second step): an upper bound of
     what the filter could do with a perfect pilot, for benchmarks only
@@ -195,7 +195,7 @@ def denoise_local(z: np.ndarray, std_m: float, correlation_cells: float, n: int,
         if isinstance(pilot, str):  # "learned"
             from palpation.learned_pilot import learned_pilot
 
-            pilot = learned_pilot(z, std_m)
+            pilot = learned_pilot(z, std_m, correlation_cells, n)
         if np.shape(pilot) != z.shape:
             raise ValueError(f"denoise_local: pilot has shape {np.shape(pilot)}, z has {z.shape}")
         pilot = np.pad(np.asarray(pilot, dtype=np.float64), n, mode="reflect")

@@ -4,12 +4,13 @@ Imported only by :mod:`palpation.learned_pilot` and :mod:`palpation.train_pilot`
 functions that need it (torch is a heavy import: ``palpate --sim`` with the threshold pilot
 never loads it).
 
-Input (FFDNet-style, Zhang et al. 2018): two channels, the noisy heightfield's high-pass (the
+Input (FFDNet-style, Zhang et al. 2018), three channels: the noisy heightfield's high-pass (the
 map minus its Gaussian low-pass of :data:`palpation.learned_pilot.HIGHPASS_CELLS`) over the
-noise level ``sigma_ref`` and the per-cell noise map ``sigma / sigma_ref``.  Output: the noise
-in units of the cell's own ``sigma``, softly clipped to :data:`MAX_NOISE_SIGMAS` (``4 tanh(x/4)``);
-the pilot is ``z - sigma * output``, so a cell whose ``sigma`` is 0 keeps its height exactly and
-no cell moves by more than 4 of its own sigmas.
+noise level ``sigma_ref``, the per-cell noise map ``sigma / sigma_ref``, and the error the
+threshold pilot removes, ``(z - threshold pilot) / sigma_ref``.  Output: a correction of that
+error in units of the cell's own ``sigma``, softly clipped to :data:`MAX_NOISE_SIGMAS`
+(``4 tanh(x/4)``); the pilot is ``z - sigma * (channel 3 + output)``, so a cell whose ``sigma``
+is 0 keeps its height exactly, and an untrained (zero) output gives the threshold pilot back.
 
 Architecture (levels of widths ``w_i``, reflect padding, ReLU): two 3x3 convs at full
 resolution; per further level an average pool and two 3x3 convs; up: a 1x1 conv to the finer
@@ -32,7 +33,7 @@ from torch.nn import functional as F
 __all__ = ["PilotNet", "save_pilot", "load_pilot_net", "PilotWeightsError", "WEIGHTS_FORMAT", "MAX_NOISE_SIGMAS"]
 
 #: Header of a weights file written by :func:`save_pilot`.
-WEIGHTS_FORMAT = "palpation-learned-pilot-1"
+WEIGHTS_FORMAT = "palpation-learned-pilot-2"
 #: Largest correction of a cell, in its own noise standard deviations (soft clip).
 MAX_NOISE_SIGMAS = 4.0
 #: Widths of the shipped network's levels (full resolution first).
@@ -50,13 +51,14 @@ def _conv(c_in: int, c_out: int, k: int = 3) -> nn.Conv2d:
 class PilotNet(nn.Module):
     """Residual U-Net of ``len(widths)`` levels (widths per level); see the module docstring."""
 
-    def __init__(self, widths: tuple[int, ...] = DEFAULT_WIDTHS):
+    def __init__(self, widths: tuple[int, ...] = DEFAULT_WIDTHS, in_channels: int = 3):
         super().__init__()
         w = tuple(int(v) for v in widths)
         if len(w) < 2 or min(w) < 1:
             raise ValueError(f"PilotNet: widths must be at least two positive numbers, got {widths!r}")
         self.widths = w
-        self.enc = nn.ModuleList(nn.Sequential(_conv(2 if i == 0 else w[i - 1], w[i]), nn.ReLU(), _conv(w[i], w[i]), nn.ReLU())
+        self.in_channels = int(in_channels)
+        self.enc = nn.ModuleList(nn.Sequential(_conv(self.in_channels if i == 0 else w[i - 1], w[i]), nn.ReLU(), _conv(w[i], w[i]), nn.ReLU())
                                  for i in range(len(w)))
         self.reduce = nn.ModuleList(_conv(w[i + 1], w[i], 1) for i in range(len(w) - 1))
         self.dec = nn.ModuleList(nn.Sequential(_conv(w[i], w[i]), nn.ReLU()) for i in range(1, len(w) - 1))
@@ -68,7 +70,7 @@ class PilotNet(nn.Module):
         return 2 ** (len(self.widths) - 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """``x`` (N, 2, H, W), H and W multiples of :attr:`multiple` -> the noise in sigmas, (N, 1, H, W)."""
+        """``x`` (N, in_channels, H, W), H and W multiples of :attr:`multiple` -> the noise in sigmas, (N, 1, H, W)."""
         skips = [self.enc[0](x)]
         for enc in self.enc[1:]:
             skips.append(enc(F.avg_pool2d(skips[-1], 2)))
@@ -87,7 +89,7 @@ def save_pilot(net: PilotNet, path: str | os.PathLike, meta: dict | None = None)
     from depth.fileio import atomic_save_bytes
 
     buffer = io.BytesIO()
-    torch.save({"format": WEIGHTS_FORMAT, "widths": list(net.widths), "meta": dict(meta or {}),
+    torch.save({"format": WEIGHTS_FORMAT, "widths": list(net.widths), "in_channels": net.in_channels, "meta": dict(meta or {}),
                 "state_dict": net.state_dict()}, buffer)
     atomic_save_bytes(path, buffer.getvalue())
 
@@ -116,7 +118,7 @@ def load_pilot_net(path: str | os.PathLike) -> PilotNet:
     if not isinstance(payload, dict) or payload.get("format") != WEIGHTS_FORMAT:
         raise PilotWeightsError(f"{path}: not a learned pilot's weights file (no {WEIGHTS_FORMAT!r} header)")
     try:
-        net = PilotNet(tuple(payload["widths"]))
+        net = PilotNet(tuple(payload["widths"]), int(payload["in_channels"]))
         net.load_state_dict(payload["state_dict"])
     except (KeyError, RuntimeError, TypeError, ValueError) as exc:
         raise PilotWeightsError(f"{path}: the learned pilot's weights do not fit its network "

@@ -16,8 +16,10 @@ held-out set does).  Each training sample: the clean map scaled by a random reli
 rescaled to its rms level, as :func:`palpation.noise_bench.add_noise`) at a level of 1-50 µm,
 uniform or modulated by a random mask (half the map clean, or a smooth field: the per-cell
 ``z_std_m`` case), a claimed sigma off the true one by up to 25 % (the blind estimate's error),
-and now and then a clean map that claims a little noise (a blind estimate on clean skin); crops
-of 64 cells, the 8 flips / transposes.  Loss (gradient norm clipped to 1): mean square of the pilot's error and of its two
+and now and then a clean map that claims a little noise (a blind estimate on clean skin).  Each
+noisy map comes with its threshold pilot (the network refines it, :mod:`palpation.pilot_net`), so
+:data:`BANK_PER_SPACING` of them per grid are made once and each step takes crops of 64 cells
+from them, with the 8 flips / transposes.  Loss (gradient norm clipped to 1): mean square of the pilot's error and of its two
 finite differences (the lateral force follows slopes), in units of the noise level.
 """
 
@@ -43,6 +45,8 @@ CROP_CELLS = 64
 GRAD_CLIP = 1.0
 MAPS_PER_STEP = 4
 CROPS_PER_MAP = 4
+#: Noisy versions of each training map, made once (each with its threshold pilot).
+BANK_PER_SPACING = 12
 LEVELS_M = (1e-6, 50e-6)
 CORRELATION_CELLS = (0.0, 3.0)
 #: Validation cases: (spacing µm, kind, level µm, correlation cells).
@@ -75,23 +79,26 @@ def _mask(rng: np.random.Generator, shape) -> np.ndarray:
     return field
 
 
-def _sample_map(rng: np.random.Generator, clean: np.ndarray):
-    """One noisy version of ``clean``: the network's inputs, the true error and the claimed sigma."""
+def _sample_map(rng: np.random.Generator, clean: np.ndarray, spacing_m: float):
+    """One noisy version of ``clean`` (a grid of ``spacing_m``): the network's inputs (the
+    threshold pilot's with the sample's correlation length included), the true error and the
+    claimed sigma, both over ``sigma_ref``."""
     from palpation.learned_pilot import network_inputs
+    from palpation.local_wiener import patch_cells
 
     gain = math.exp(rng.uniform(math.log(0.6), math.log(1.6)))
     z0 = clean * gain
+    corr = 0.0 if rng.random() < 0.25 else rng.uniform(*CORRELATION_CELLS)
     if rng.random() < 0.1:  # clean skin, a small claimed noise (a blind estimate's false alarm)
         error = np.zeros_like(z0)
         sigma = np.full(z0.shape, math.exp(rng.uniform(math.log(0.5e-6), math.log(5e-6))))
     else:
         level = math.exp(rng.uniform(*np.log(LEVELS_M)))
-        corr = 0.0 if rng.random() < 0.25 else rng.uniform(*CORRELATION_CELLS)
         mask = _mask(rng, z0.shape)
         error = level * mask * _noise_field(rng, z0.shape, corr)
         claim = math.exp(rng.uniform(math.log(0.8), math.log(1.25))) if rng.random() < 0.5 else 1.0
         sigma = level * claim * mask
-    x, ref = network_inputs(z0 + error, sigma)
+    x, ref = network_inputs(z0 + error, sigma, corr, patch_cells(spacing_m))
     return x, (error / ref).astype(np.float32), (sigma / ref).astype(np.float32)
 
 
@@ -114,7 +121,7 @@ def _crops(rng: np.random.Generator, arrays, rows: int, n: int):
 
 def _loss(torch, net, x, error, sigma):
     """Mean square of the pilot's error and of its finite differences (units of sigma_ref)."""
-    residual = error - sigma * net(x)  # (pilot - clean) / sigma_ref, up to sign
+    residual = error - sigma * (x[:, 2:3] + net(x))  # (z - pilot) - (z - clean), over sigma_ref
     return (residual ** 2).mean() + (torch.diff(residual, dim=-1) ** 2).mean() + (torch.diff(residual, dim=-2) ** 2).mean()
 
 
@@ -140,7 +147,7 @@ def _validate(maps: dict, seed: int, fixed: dict, cases=VALIDATION_CASES) -> lis
             fixed[k] = {"noisy_rms_um": rms(noisy),
                         "threshold_pilot_rms_um": rms(threshold_pilot(noisy, level * 1e-6, corr, n)),
                         "filter_threshold_rms_um": rms(denoise_local(noisy, level * 1e-6, corr, n))}
-        learned = learned_pilot(noisy, level * 1e-6, weights=maps["_weights"])
+        learned = learned_pilot(noisy, level * 1e-6, corr, n, weights=maps["_weights"])
         rows.append({"spacing_um": sp, "noise": kind, "level_um": level, "correlation_cells": corr, **fixed[k],
                      "learned_pilot_rms_um": rms(learned),
                      "filter_learned_rms_um": rms(denoise_local(noisy, level * 1e-6, corr, n, pilot=learned))})
@@ -177,14 +184,15 @@ def train(out: Path, steps: int, seed: int, lr: float, val_every: int, threads: 
     weights = out / "pilot_net.pt"
     tmp_weights = out / "pilot_net.last.pt"
     log, best, window, fixed = [], None, [], {}
+    # the threshold pilot of a 400-cell map takes about a second: a bank of noisy maps, made once
+    bank = [(_sample_map(rng, maps[sp], sp * 1e-6), int(round(maps[sp].shape[0] * (1 - VALIDATION_FRACTION))))
+            for sp in tqdm(spacings, desc="noisy maps") for _ in range(BANK_PER_SPACING)]
     bar = tqdm(range(1, steps + 1), desc="train pilot")
     for step in bar:
         batch = []
         for _ in range(MAPS_PER_STEP):
-            clean = maps[spacings[int(rng.integers(0, len(spacings)))]]
-            x, error, sigma = _sample_map(rng, clean)
-            rows = int(round(clean.shape[0] * (1 - VALIDATION_FRACTION)))
-            batch += _crops(rng, (x, error, sigma), rows, CROPS_PER_MAP)
+            sample, rows = bank[int(rng.integers(0, len(bank)))]
+            batch += _crops(rng, sample, rows, CROPS_PER_MAP)
         x = torch.from_numpy(np.stack([b[0] for b in batch]))
         error = torch.from_numpy(np.stack([b[1] for b in batch]))[:, None]
         sigma = torch.from_numpy(np.stack([b[2] for b in batch]))[:, None]
@@ -227,11 +235,13 @@ def _model_card(card: dict, command: str) -> str:
         f"- Trained by: `{command}` ({card['time_s']:.0f} s wall on {card['threads']} torch thread(s) of a shared "
         f"2-core machine, torch {card['torch']}).",
         f"- Model: residual U-Net of {len(card['widths'])} levels, widths {card['widths']}, {card['parameters']} parameters; inputs "
-        "(z high-pass / sigma_ref, sigma / sigma_ref), output the noise in each cell's sigma (soft clip 4).",
+        "(z high-pass / sigma_ref, sigma / sigma_ref, (z - threshold pilot) / sigma_ref), output a correction of "
+        "the threshold pilot's error in each cell's sigma (soft clip 4).",
         f"- Data: the noise bench's tuning surface only (generated_surface: skin seed 3, default skin model, 12 mm) at "
         f"{', '.join(f'{s:g}' for s in TRAIN_SPACINGS_UM)} µm; rows above the last {VALIDATION_FRACTION:.0%} for "
         "training, those for validation. White and Gaussian-correlated error (0-3 cells) at 1-50 µm, uniform or "
         "masked, claims off by up to 25 %, 10 % clean maps that claim 0.5-5 µm; relief gain 0.6-1.6; "
+        f"{BANK_PER_SPACING} noisy maps per grid (each with its threshold pilot), made once; "
         f"{MAPS_PER_STEP * CROPS_PER_MAP} crops of {CROP_CELLS} cells per step. Held-out surfaces: never generated.",
         f"- Steps: {card['steps']} (Adam, learning rate {card['lr']:g}: 5 % linear warm-up, then a cosine to 0), seed {card['seed']}; the weights "
         f"shipped are those of step {best['step']}, the best validation score (mean over the cases of the final "

@@ -11,7 +11,7 @@ import pytest
 from scipy.ndimage import gaussian_filter
 
 from palpation.learned_pilot import learned_pilot, load_pilot, pilot_weights_path
-from palpation.local_wiener import denoise_local
+from palpation.local_wiener import denoise_local, threshold_pilot
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -60,7 +60,7 @@ def test_the_pilot_option_is_checked_and_the_learned_one_is_used():
     threshold = denoise_local(noisy, 10e-6, 1.5, 24, pilot="threshold")
     assert np.array_equal(threshold, denoise_local(noisy, 10e-6, 1.5, 24))  # the former default, same bits
     learned = denoise_local(noisy, 10e-6, 1.5, 24, pilot="learned")
-    assert np.array_equal(learned, denoise_local(noisy, 10e-6, 1.5, 24, pilot=learned_pilot(noisy, 10e-6)))
+    assert np.array_equal(learned, denoise_local(noisy, 10e-6, 1.5, 24, pilot=learned_pilot(noisy, 10e-6, 1.5, 24)))
     assert not np.allclose(learned, threshold, atol=0.1e-6)
 
 
@@ -78,36 +78,38 @@ def test_the_learned_pilot_reaches_the_surface_through_its_params():
 
 
 def test_a_clean_map_that_says_it_is_clean_is_not_smoothed_away():
-    """sigma 0 leaves a cell exactly as it is; a small sigma moves no cell by more than 4 sigmas
-    and keeps the furrows (their slope correlation with the clean map)."""
+    """sigma 0 leaves a cell exactly as it is; a small sigma moves no cell by more than the
+    threshold pilot does plus 4 sigmas, and keeps the furrows (their slope correlation)."""
     clean = _furrows()
-    assert np.array_equal(learned_pilot(clean, 0.0), clean)
+    assert np.array_equal(learned_pilot(clean, 0.0, 1.5, 24), clean)
     half = np.zeros(clean.shape)
     half[:, 32:] = 10e-6
     noisy = clean + half / 10e-6 * _correlated(clean.shape, 10e-6, 5)
-    out = learned_pilot(noisy, half)
+    out = learned_pilot(noisy, half, 1.5, 24)
     assert np.array_equal(out[:, :32], noisy[:, :32])  # the half that says it is clean
-    small = learned_pilot(clean, 0.5e-6)
-    assert np.max(np.abs(small - clean)) <= 4 * 0.5e-6 + 1e-12
+    small = learned_pilot(clean, 0.5e-6, 1.5, 24)
+    threshold_moves = np.max(np.abs(threshold_pilot(clean, 0.5e-6, 1.5, 24) - clean))
+    assert np.max(np.abs(small - clean)) <= threshold_moves + 4 * 0.5e-6 + 1e-12
     filtered = denoise_local(clean, 0.5e-6, 1.5, 24, pilot="learned")
     gx, fx = np.diff(clean, axis=1).ravel(), np.diff(filtered, axis=1).ravel()
     assert np.corrcoef(gx, fx)[0, 1] > 0.99
 
 
-def test_the_learned_pilot_is_a_denoiser_of_skin_it_never_saw():
+def test_the_learned_pilot_beats_the_threshold_pilot_on_skin_it_never_saw():
     """On a mesh of furrows the network never saw, with the bench's correlated error (25 µm over
-    1.5 cells): the pilot alone removes most of the error, and the filter with it does far better
-    than with the noisy map as its pilot (measured 14.2, 10.9 and 17.9 µm of 25; the threshold
-    pilot's filter, 9.5 µm, is better on this regular mesh: learned_pilot.md says where each wins)."""
+    1.5 cells), the final filter's error with the learned pilot is below that with the threshold
+    pilot (measured 8.4 against 9.5 µm; 17.9 µm with the noisy map itself as the pilot), and the
+    pilot alone removes most of the error (8.7 µm of 25)."""
     clean = _furrows(96)
     noisy = clean + _correlated(clean.shape, 25e-6, 6)
 
     def rms(m):
         return float(np.sqrt(np.mean((m - clean) ** 2)))
 
-    assert rms(learned_pilot(noisy, 25e-6)) < 0.65 * rms(noisy)
+    assert rms(learned_pilot(noisy, 25e-6, 1.5, 38)) < 0.5 * rms(noisy)
     learned = rms(denoise_local(noisy, 25e-6, 1.5, 38, pilot="learned"))
-    assert learned < 0.5 * rms(noisy) and learned < 0.7 * rms(denoise_local(noisy, 25e-6, 1.5, 38, pilot=noisy))
+    assert learned < 0.95 * rms(denoise_local(noisy, 25e-6, 1.5, 38))
+    assert learned < 0.6 * rms(denoise_local(noisy, 25e-6, 1.5, 38, pilot=noisy))
 
 
 def test_the_learned_pilot_is_deterministic_and_tiles_seamlessly(monkeypatch):
@@ -115,10 +117,10 @@ def test_the_learned_pilot_is_deterministic_and_tiles_seamlessly(monkeypatch):
 
     clean = _furrows(96)
     noisy = clean + _correlated(clean.shape, 10e-6, 7)
-    once = learned_pilot(noisy, 10e-6)
-    assert np.array_equal(once, learned_pilot(noisy, 10e-6))
+    once = learned_pilot(noisy, 10e-6, 1.5, 24)
+    assert np.array_equal(once, learned_pilot(noisy, 10e-6, 1.5, 24))
     monkeypatch.setattr(module, "TILE_CELLS", 64 + 2 * module.TILE_MARGIN_CELLS)  # 4 tiles over 96 cells
-    tiled = learned_pilot(noisy, 10e-6)
+    tiled = learned_pilot(noisy, 10e-6, 1.5, 24)
     assert np.max(np.abs(tiled - once)) < 0.05 * 10e-6
 
 

@@ -204,7 +204,7 @@ def _gain(spec: _Spectrum, noise: NoiseSpectrum, mean_noise: NoiseSpectrum | Non
 
 
 def denoise_wiener(z: np.ndarray, noise: NoiseSpectrum | float | None = None,
-                   patch_cells: int | None = None, pilot: str = "threshold") -> np.ndarray:
+                   patch_cells: int | None = None, pilot: str = "threshold", progress=None) -> np.ndarray:
     """Wiener filter of a height map (float64, unit of ``z``).
 
     ``noise``: a :class:`NoiseSpectrum`, a white-noise standard deviation, or ``None`` for
@@ -212,7 +212,8 @@ def denoise_wiener(z: np.ndarray, noise: NoiseSpectrum | float | None = None,
     adaptive filter of :mod:`palpation.local_wiener` with patches of that side (cells);
     ``None``: one Wiener filter for the whole map.  ``pilot``: the local filter's first stage,
     ``"threshold"`` or ``"learned"`` (:data:`palpation.local_wiener.PILOTS`; the learned one
-    takes the estimated level as every cell's sigma).
+    takes the estimated level as every cell's sigma).  ``progress``: a ``tqdm`` bar the locally
+    adaptive filter announces its steps to and advances (:func:`palpation.local_wiener.pass_steps`).
     """
     z = np.asarray(z, dtype=np.float64)
     _check_pilot(pilot)
@@ -223,9 +224,10 @@ def denoise_wiener(z: np.ndarray, noise: NoiseSpectrum | float | None = None,
     if not noise.std_m > 0:
         return z.copy()
     if patch_cells is not None:
-        from palpation.local_wiener import denoise_local
+        from palpation.local_wiener import announce_steps, denoise_local, pass_steps
 
-        return denoise_local(z, noise.std_m, noise.correlation_cells, patch_cells, pilot=pilot)
+        announce_steps(progress, 2 * pass_steps(z.shape, patch_cells))
+        return denoise_local(z, noise.std_m, noise.correlation_cells, patch_cells, pilot=pilot, progress=progress)
     spec = _Spectrum(z)
     return spec.filtered(_gain(spec, noise))
 
@@ -258,7 +260,7 @@ def claim_scale(z: np.ndarray, z_std_m: np.ndarray) -> float:
 
 def denoise_with_std(z: np.ndarray, z_std_m: np.ndarray, correlation_cells: float | None = None,
                      check_claim: bool = True, patch_cells: int | None = None,
-                     pilot: str = "threshold") -> np.ndarray:
+                     pilot: str = "threshold", progress=None) -> np.ndarray:
     """Locally stationary Wiener filter driven by each cell's 1σ uncertainty ``z_std_m``.
 
     ``correlation_cells``: the error's correlation length; ``None`` fits it to the spectrum
@@ -272,6 +274,8 @@ def denoise_with_std(z: np.ndarray, z_std_m: np.ndarray, correlation_cells: floa
     :mod:`palpation.local_wiener` (patches of that side); ``None``: the global Wiener filter.
     ``pilot``: the local filter's first stage, ``"threshold"`` or ``"learned"``; the learned one
     is computed once, with the (checked) ``z_std_m`` as its noise map, and serves every level.
+    ``progress``: a ``tqdm`` bar; the locally adaptive filter's steps of every level needed are
+    announced to it at once, then advanced.
     """
     z = np.asarray(z, dtype=np.float64)
     _check_pilot(pilot)
@@ -294,18 +298,21 @@ def denoise_with_std(z: np.ndarray, z_std_m: np.ndarray, correlation_cells: floa
     lower = np.floor(position).astype(int)
     frac = position - lower
     needed = set(np.unique(lower).tolist()) | {k + 1 for k in np.unique(lower[frac > 0]).tolist()}
-    if patch_cells is not None and pilot == "learned":
-        from palpation.learned_pilot import learned_pilot
+    if patch_cells is not None:
+        from palpation.local_wiener import announce_steps, denoise_local, pass_steps
 
-        pilot = learned_pilot(z, std, corr, patch_cells)
+        passes = len(needed - {0}) * (1 if pilot == "learned" else 2) + (pilot == "learned")
+        announce_steps(progress, passes * pass_steps(z.shape, patch_cells))
+        if pilot == "learned":  # one threshold pass and the network, then one Wiener pass per level
+            from palpation.learned_pilot import learned_pilot
+
+            pilot = learned_pilot(z, std, corr, patch_cells, progress=progress)
 
     def filtered(k: int) -> np.ndarray:
         if k == 0 or k not in needed:
             return z
         if patch_cells is not None:
-            from palpation.local_wiener import denoise_local
-
-            return denoise_local(z, float(levels[k]), corr, patch_cells, pilot=pilot)
+            return denoise_local(z, float(levels[k]), corr, patch_cells, pilot=pilot, progress=progress)
         return spec.filtered(_gain(spec, NoiseSpectrum(float(levels[k]), corr), mean_noise))
 
     previous = z

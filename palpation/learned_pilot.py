@@ -51,7 +51,8 @@ def pilot_weights_path() -> Path:
     return ASSETS_DIR.joinpath(*WEIGHTS_PARTS)
 
 
-def network_inputs(z: np.ndarray, sigma_m: np.ndarray, correlation_cells: float, n: int) -> tuple[np.ndarray, float]:
+def network_inputs(z: np.ndarray, sigma_m: np.ndarray, correlation_cells: float, n: int,
+                   progress=None) -> tuple[np.ndarray, float]:
     """The network's three input channels (float32, (3, H, W)) and the level ``sigma_ref`` they
     are normalised by: ``z``'s high-pass over ``sigma_ref``, ``sigma_m / sigma_ref``, and
     ``(z - t) / sigma_ref`` with ``t`` the threshold pilot
@@ -64,7 +65,7 @@ def network_inputs(z: np.ndarray, sigma_m: np.ndarray, correlation_cells: float,
     sigma = np.broadcast_to(np.asarray(sigma_m, dtype=np.float64), z.shape)
     ref = max(float(np.sqrt(np.mean(sigma ** 2))), SIGMA_FLOOR_M)
     high = z - ndimage.gaussian_filter(z, HIGHPASS_CELLS, mode="reflect")
-    removed = z - threshold_pilot(z, ref, correlation_cells, n)
+    removed = z - threshold_pilot(z, ref, correlation_cells, n, progress)
     return np.stack([high / ref, sigma / ref, removed / ref]).astype(np.float32), ref
 
 
@@ -109,7 +110,7 @@ def _run_tiled(net, x: np.ndarray) -> np.ndarray:
 
 
 def learned_pilot(z: np.ndarray, sigma_m: np.ndarray | float, correlation_cells: float, n: int,
-                  weights: str | os.PathLike | None = None) -> np.ndarray:
+                  weights: str | os.PathLike | None = None, progress=None) -> np.ndarray:
     """The learned estimate of the clean surface under ``z`` (float64, metres).
 
     Parameters
@@ -125,6 +126,8 @@ def learned_pilot(z: np.ndarray, sigma_m: np.ndarray | float, correlation_cells:
         Patch side of the threshold pilot, cells (:func:`palpation.local_wiener.patch_cells`).
     weights : path, optional
         Weights file (default the shipped ``assets/pilot/pilot_net.pt``).
+    progress : tqdm bar, optional
+        Advanced by the threshold pass (:func:`palpation.local_wiener.pass_steps` steps).
 
     Returns
     -------
@@ -139,7 +142,7 @@ def learned_pilot(z: np.ndarray, sigma_m: np.ndarray | float, correlation_cells:
     if not np.any(sigma > 0):
         return z.copy()
     net = load_pilot(weights)
-    x, _ = network_inputs(z, sigma, correlation_cells, n)
+    x, _ = network_inputs(z, sigma, correlation_cells, n, progress)
     from depth.lightfield.strips import library_threads
 
     with library_threads(torch_threads=INFERENCE_THREADS):

@@ -30,7 +30,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["denoise_local", "threshold_pilot", "PILOTS", "DEFAULT_PILOT", "dct_basis", "patch_cells", "patch_stride", "coefficient_variance", "PATCH_MM", "HARD_THRESHOLD"]
+__all__ = ["denoise_local", "threshold_pilot", "PILOTS", "DEFAULT_PILOT", "dct_basis", "patch_cells", "patch_stride",
+           "coefficient_variance", "pass_steps", "announce_steps", "PATCH_MM", "HARD_THRESHOLD"]
 
 #: Side of a patch on the skin, mm.  Chosen on the tuning surfaces only (``force_choices.md``:
 #: 1-4 mm at 30, 80 and 100 µm grids, 25 µm correlated error; and white / correlated error at
@@ -62,6 +63,24 @@ def patch_cells(spacing_m: tuple[float, float] | float) -> int:
 def patch_stride(n: int) -> int:
     """Stride between patches (cells): an eighth of the side, at least 2."""
     return max(2, n // 8)
+
+
+def pass_steps(shape: tuple[int, int], n: int) -> int:
+    """Progress steps of one sliding-window pass over a map of ``shape`` with patches of side
+    ``n`` (cells): its chunks of :data:`_CHUNK_ROWS` patch rows, each one ``progress.update(1)``
+    of :func:`denoise_local`.  0 where the map is too small to be filtered."""
+    n = int(min(n, min(shape)))
+    if n < 4:
+        return 0
+    rows = (int(shape[0]) + n) // patch_stride(n) + 1  # patch rows over the map padded by n a side
+    return -(-rows // _CHUNK_ROWS)
+
+
+def announce_steps(progress, steps: int) -> None:
+    """Add ``steps`` to the total of ``progress`` (a ``tqdm`` bar, or ``None``: nothing); the bar
+    shows it at its next update (no redraw here, so a bar with a ``delay`` stays hidden until then)."""
+    if progress is not None and steps:
+        progress.total = (progress.total or 0) + int(steps)
 
 
 def dct_basis(n: int) -> np.ndarray:
@@ -103,9 +122,10 @@ def _idct2(y: np.ndarray, basis: np.ndarray) -> np.ndarray:
     return fft.idctn(y, axes=(-2, -1), norm="ortho", workers=1)
 
 
-def _pass(padded: np.ndarray, n: int, step: int, gain_of, basis: np.ndarray) -> np.ndarray:
+def _pass(padded: np.ndarray, n: int, step: int, gain_of, basis: np.ndarray, progress=None) -> np.ndarray:
     """One sliding-window pass: each patch's DCT scaled by ``gain_of(coefficients, rows)``
-    (returns the scaled coefficients and the weights), inverted and averaged back."""
+    (returns the scaled coefficients and the weights), inverted and averaged back;
+    ``progress.update(1)`` after each chunk of patch rows."""
     from numpy.lib.stride_tricks import sliding_window_view
 
     windows = sliding_window_view(padded, (n, n))[::step, ::step]
@@ -129,6 +149,8 @@ def _pass(padded: np.ndarray, n: int, step: int, gain_of, basis: np.ndarray) -> 
         w4 = np.broadcast_to(w[:, :, None, None], blocks.shape)
         out += np.bincount(at, weights=(blocks * w4).ravel(), minlength=out.size)  # overlap-add
         weight += np.bincount(at, weights=w4.ravel(), minlength=out.size)
+        if progress is not None:
+            progress.update(1)
     return (out / np.maximum(weight, 1e-300)).reshape(height, width)
 
 
@@ -146,7 +168,8 @@ def _setup(z: np.ndarray, std_m: float, correlation_cells: float, n: int):
     return n, patch_stride(n), dct_basis(n), coefficient_variance(n, correlation_cells) * std_m ** 2
 
 
-def _hard_pass(padded: np.ndarray, n: int, step: int, basis: np.ndarray, variance: np.ndarray) -> np.ndarray:
+def _hard_pass(padded: np.ndarray, n: int, step: int, basis: np.ndarray, variance: np.ndarray,
+               progress=None) -> np.ndarray:
     """The first stage on the padded map: coefficients under :data:`HARD_THRESHOLD` noise sigmas zeroed."""
     threshold = HARD_THRESHOLD * np.sqrt(variance)
 
@@ -155,21 +178,22 @@ def _hard_pass(padded: np.ndarray, n: int, step: int, basis: np.ndarray, varianc
         keep[:, :, 0, 0] = True  # the patch's mean is not noise's to remove
         return coeffs * keep, 1.0 / np.maximum(keep.sum(axis=(2, 3)), 1)
 
-    return _pass(padded, n, step, hard, basis)
+    return _pass(padded, n, step, hard, basis, progress)
 
 
-def threshold_pilot(z: np.ndarray, std_m: float, correlation_cells: float, n: int) -> np.ndarray:
+def threshold_pilot(z: np.ndarray, std_m: float, correlation_cells: float, n: int, progress=None) -> np.ndarray:
     """The filter's own first stage alone (hard thresholding of each patch's DCT; float64, unit of
-    ``z``): what :func:`denoise_local` uses as its pilot with ``pilot="threshold"``."""
+    ``z``): what :func:`denoise_local` uses as its pilot with ``pilot="threshold"``.  ``progress``:
+    a ``tqdm`` bar advanced once per chunk of patch rows (:func:`pass_steps` steps)."""
     z = np.asarray(z, dtype=np.float64)
     n, step, basis, variance = _setup(z, std_m, correlation_cells, n)
     if not std_m > 0 or n < 4:
         return z.copy()
-    return _hard_pass(np.pad(z, n, mode="reflect"), n, step, basis, variance)[n:-n, n:-n]
+    return _hard_pass(np.pad(z, n, mode="reflect"), n, step, basis, variance, progress)[n:-n, n:-n]
 
 
 def denoise_local(z: np.ndarray, std_m: float, correlation_cells: float, n: int,
-                  pilot: np.ndarray | str | None = None) -> np.ndarray:
+                  pilot: np.ndarray | str | None = None, progress=None) -> np.ndarray:
     """Two-stage sliding-window DCT Wiener filter of ``z`` (float64, unit of ``z``) for error of
     ``std_m`` rms correlated over ``correlation_cells`` (see the module docstring); ``n``: the
     patch side, cells (reduced to the map's smaller side).
@@ -181,7 +205,12 @@ def denoise_local(z: np.ndarray, std_m: float, correlation_cells: float, n: int,
     *oracle* local Wiener filter (Dabov et al. 2007's "oracle" second step): an upper bound of
     what the filter could do with a perfect pilot, for benchmarks only
     (``palpation.bench_force_bound``).  The second stage, the empirical Wiener gain on the data,
-    is the same for every pilot."""
+    is the same for every pilot.
+
+    ``progress``: a ``tqdm`` bar advanced once per chunk of patch rows (``2 x pass_steps``
+    steps; one pass with a given map as the pilot); the caller announces them
+    (:func:`announce_steps`), as it knows how many calls it makes (minutes on a 2000 x 2000 map:
+    ``reports/surface_prepare.md``)."""
     z = np.asarray(z, dtype=np.float64)
     if isinstance(pilot, str) and pilot not in PILOTS:
         raise ValueError(f"denoise_local: pilot must be one of {PILOTS} or a map, got {pilot!r}")
@@ -190,12 +219,12 @@ def denoise_local(z: np.ndarray, std_m: float, correlation_cells: float, n: int,
         return z.copy()
     padded = np.pad(z, n, mode="reflect")
     if pilot is None or (isinstance(pilot, str) and pilot == "threshold"):
-        pilot = _hard_pass(padded, n, step, basis, variance)
+        pilot = _hard_pass(padded, n, step, basis, variance, progress)
     else:
         if isinstance(pilot, str):  # "learned"
             from palpation.learned_pilot import learned_pilot
 
-            pilot = learned_pilot(z, std_m, correlation_cells, n)
+            pilot = learned_pilot(z, std_m, correlation_cells, n, progress=progress)
         if np.shape(pilot) != z.shape:
             raise ValueError(f"denoise_local: pilot has shape {np.shape(pilot)}, z has {z.shape}")
         pilot = np.pad(np.asarray(pilot, dtype=np.float64), n, mode="reflect")
@@ -209,5 +238,5 @@ def denoise_local(z: np.ndarray, std_m: float, correlation_cells: float, n: int,
         gain[:, :, 0, 0] = 1.0
         return coeffs * gain, 1.0 / np.maximum(np.sum(gain * gain, axis=(2, 3)), 1e-12)
 
-    out = _pass(padded, n, step, wiener, basis)
+    out = _pass(padded, n, step, wiener, basis, progress)
     return out[n:-n, n:-n]

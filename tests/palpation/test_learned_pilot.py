@@ -160,3 +160,25 @@ def test_the_rule_for_the_default_says_no_when_any_part_fails():
     worse = grid + [row("held-out", 100.0, "white", 50.0, -0.02)]
     assert not default_rule(worse, fast)["flip_default"] and default_rule(worse, fast)["cases_worse_than_tolerance"] == 1
     assert not default_rule([row("held-out", 30.0, "correlated", 25.0, -0.001)], fast)["flip_default"]
+
+
+def test_the_progress_bar_counts_the_learned_pilots_steps():
+    """With the learned pilot the steps announced are the steps done too (one threshold pass for
+    the network, then one Wiener pass per level of the z_std_m ladder)."""
+    from palpation.surface import SurfaceParams, touchable_heights
+
+    class Bar:
+        total, done = 0, 0
+
+        def update(self, n=1):
+            self.done += n
+            assert self.done <= self.total
+
+    clean = _furrows()
+    noisy = clean + _correlated(clean.shape, 10e-6, 8)
+    std = np.full(noisy.shape, 10e-6)
+    std[:, :30] = 2e-6
+    for z_std_m in (None, std):
+        bar = Bar()
+        touchable_heights(noisy, (80e-6, 80e-6), SurfaceParams(pilot="learned"), z_std_m, progress=bar)
+        assert bar.done == bar.total > 0

@@ -204,16 +204,19 @@ def _gain(spec: _Spectrum, noise: NoiseSpectrum, mean_noise: NoiseSpectrum | Non
 
 
 def denoise_wiener(z: np.ndarray, noise: NoiseSpectrum | float | None = None,
-                   patch_cells: int | None = None, progress=None) -> np.ndarray:
+                   patch_cells: int | None = None, pilot: str = "threshold", progress=None) -> np.ndarray:
     """Wiener filter of a height map (float64, unit of ``z``).
 
     ``noise``: a :class:`NoiseSpectrum`, a white-noise standard deviation, or ``None`` for
     the spectral estimate of :func:`estimate_noise_spectrum`.  ``patch_cells``: the locally
     adaptive filter of :mod:`palpation.local_wiener` with patches of that side (cells);
-    ``None``: one Wiener filter for the whole map.  ``progress``: a ``tqdm`` bar the locally
+    ``None``: one Wiener filter for the whole map.  ``pilot``: the local filter's first stage,
+    ``"threshold"`` or ``"learned"`` (:data:`palpation.local_wiener.PILOTS`; the learned one
+    takes the estimated level as every cell's sigma).  ``progress``: a ``tqdm`` bar the locally
     adaptive filter announces its steps to and advances (:func:`palpation.local_wiener.pass_steps`).
     """
     z = np.asarray(z, dtype=np.float64)
+    _check_pilot(pilot)
     if noise is None:
         noise = estimate_noise_spectrum(z)
     elif not isinstance(noise, NoiseSpectrum):
@@ -224,9 +227,16 @@ def denoise_wiener(z: np.ndarray, noise: NoiseSpectrum | float | None = None,
         from palpation.local_wiener import announce_steps, denoise_local, pass_steps
 
         announce_steps(progress, 2 * pass_steps(z.shape, patch_cells))
-        return denoise_local(z, noise.std_m, noise.correlation_cells, patch_cells, progress=progress)
+        return denoise_local(z, noise.std_m, noise.correlation_cells, patch_cells, pilot=pilot, progress=progress)
     spec = _Spectrum(z)
     return spec.filtered(_gain(spec, noise))
+
+
+def _check_pilot(pilot: str) -> None:
+    from palpation.local_wiener import PILOTS
+
+    if pilot not in PILOTS:
+        raise ValueError(f"pilot must be one of {', '.join(PILOTS)}, got {pilot!r}")
 
 
 def claim_scale(z: np.ndarray, z_std_m: np.ndarray) -> float:
@@ -249,7 +259,8 @@ def claim_scale(z: np.ndarray, z_std_m: np.ndarray) -> float:
 
 
 def denoise_with_std(z: np.ndarray, z_std_m: np.ndarray, correlation_cells: float | None = None,
-                     check_claim: bool = True, patch_cells: int | None = None, progress=None) -> np.ndarray:
+                     check_claim: bool = True, patch_cells: int | None = None,
+                     pilot: str = "threshold", progress=None) -> np.ndarray:
     """Locally stationary Wiener filter driven by each cell's 1σ uncertainty ``z_std_m``.
 
     ``correlation_cells``: the error's correlation length; ``None`` fits it to the spectrum
@@ -261,10 +272,13 @@ def denoise_with_std(z: np.ndarray, z_std_m: np.ndarray, correlation_cells: floa
     ``z_std_m = 0`` keeps its height exactly (only the levels some cell needs are evaluated).
     ``patch_cells``: each level filtered by the locally adaptive filter of
     :mod:`palpation.local_wiener` (patches of that side); ``None``: the global Wiener filter.
+    ``pilot``: the local filter's first stage, ``"threshold"`` or ``"learned"``; the learned one
+    is computed once, with the (checked) ``z_std_m`` as its noise map, and serves every level.
     ``progress``: a ``tqdm`` bar; the locally adaptive filter's steps of every level needed are
     announced to it at once, then advanced.
     """
     z = np.asarray(z, dtype=np.float64)
+    _check_pilot(pilot)
     std = np.asarray(z_std_m, dtype=np.float64)
     top = float(std.max()) if std.size else 0.0
     if not top > 0 or min(z.shape) < 4:
@@ -287,13 +301,18 @@ def denoise_with_std(z: np.ndarray, z_std_m: np.ndarray, correlation_cells: floa
     if patch_cells is not None:
         from palpation.local_wiener import announce_steps, denoise_local, pass_steps
 
-        announce_steps(progress, 2 * pass_steps(z.shape, patch_cells) * len(needed - {0}))
+        passes = len(needed - {0}) * (1 if pilot == "learned" else 2) + (pilot == "learned")
+        announce_steps(progress, passes * pass_steps(z.shape, patch_cells))
+        if pilot == "learned":  # one threshold pass and the network, then one Wiener pass per level
+            from palpation.learned_pilot import learned_pilot
+
+            pilot = learned_pilot(z, std, corr, patch_cells, progress=progress)
 
     def filtered(k: int) -> np.ndarray:
         if k == 0 or k not in needed:
             return z
         if patch_cells is not None:
-            return denoise_local(z, float(levels[k]), corr, patch_cells, progress=progress)
+            return denoise_local(z, float(levels[k]), corr, patch_cells, pilot=pilot, progress=progress)
         return spec.filtered(_gain(spec, NoiseSpectrum(float(levels[k]), corr), mean_noise))
 
     previous = z

@@ -481,11 +481,13 @@ DEFAULT_FLAT_FIELD_PASSES = 2
 
 def flat_field_options(config: DepthConfig) -> dict[str, int]:
     """``poly_degree`` and ``passes`` of :func:`depth.estimation.photometric.flat_field` for ``config``
-    (its values, or :data:`DEFAULT_POLY_DEGREE` and :data:`DEFAULT_FLAT_FIELD_PASSES` where None)."""
+    (its values, or :data:`DEFAULT_POLY_DEGREE` and, for the ``"poly"`` mode,
+    :data:`DEFAULT_FLAT_FIELD_PASSES` where None; the other modes run once unless asked)."""
     degree = config.photometric_poly_degree
     passes = config.photometric_passes
-    return {"poly_degree": DEFAULT_POLY_DEGREE if degree is None else int(degree),
-            "passes": DEFAULT_FLAT_FIELD_PASSES if passes is None else int(passes)}
+    if passes is None:  # the second pass was measured for the polynomial; the other modes run once
+        passes = DEFAULT_FLAT_FIELD_PASSES if config.photometric == "poly" else 1
+    return {"poly_degree": DEFAULT_POLY_DEGREE if degree is None else int(degree), "passes": int(passes)}
 
 
 def _threads(config: DepthConfig) -> int:

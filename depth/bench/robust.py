@@ -41,6 +41,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "paper_flat_quadratic_once": ("paper", {"photometric_poly_degree": 2, "photometric_passes": 1}),
     # the detail-keeping refinement on the grey image's C_μ (Eq. 7's RGB SAD replaced by the grey difference)
     "paper_detail_luminance": ("paper", {"subpixel_detail_cost": "luminance"}),
+    "paper_detail_c_mu": ("paper", {"subpixel_detail_cost": "c_mu"}),
     "paper_flat_quadratic_twice": ("paper", {"photometric_poly_degree": 2, "photometric_passes": 2}),
     "paper_flat_quartic_once": ("paper", {"photometric_poly_degree": 4, "photometric_passes": 1}),
     # round 5, the flash (depth.estimation.specular_pairs; run only where the views clip): the opposite-pair cost

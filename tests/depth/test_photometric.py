@@ -88,6 +88,9 @@ def test_second_pass_and_higher_degree_follow_a_steep_moving_cos4_falloff(rng):
     from depth.pipeline import flat_field_options
 
     assert flat_field_options(preset("paper")) == {"poly_degree": 4, "passes": 2}  # the measured default
+    for mode in ("gain", "lowpass", "lowpass_naive", "none"):  # measured once: the second pass is the polynomial's
+        assert flat_field_options(preset("paper", photometric=mode))["passes"] == 1
+    assert flat_field_options(preset("paper", photometric="lowpass", photometric_passes=2))["passes"] == 2
     assert flat_field_options(preset("paper", photometric_poly_degree=2, photometric_passes=1)) == {
         "poly_degree": 2, "passes": 1}
     whole = preset("paper", photometric_poly_degree=4.0, photometric_passes=2.0)  # integral floats become ints

@@ -202,7 +202,8 @@ class DepthConfig:
     subpixel_zncc_weight: float | None = 0.3
     # the C_μ of that refinement: "c_mu" (Eq. 6-11 as the matching uses it), "luminance" (Eq. 7's RGB SAD
     # replaced by the grey image's difference: a lenslet decoder's per-view demosaicing is mostly colour) or
-    # "auto": luminance for views decoded from a lenslet image (they carry a validity map), else c_mu.
+    # "auto": luminance for views decoded from a lenslet image (they carry a validity map, which is how auto
+    # tells them: any light field with a validity map counts as decoded), else c_mu.
     # Ours, measured (assets/docs/depth.md, section 11): on lenslet-decoded views luminance lowers MSE by 8 % /
     # 7 % (tuned / held out); on views without demosaicing it costs 2-4 %, hence "auto"
     subpixel_detail_cost: str = "auto"
@@ -521,8 +522,9 @@ def _detail_cost(config: DepthConfig, has_validity: bool) -> str:
 def _wants_luminance(config: DepthConfig, has_validity: bool, min_side_px: int) -> bool:
     """Whether the cost stage also sums the grey image's C_μ1 for the sub-label refinement: the
     detail cost is luminance and the refinement runs on a C_μ share (a ZNCC term, a share set)."""
-    return (_detail_cost(config, has_validity) == "luminance" and config.subpixel
-            and config.subpixel_zncc_weight is not None and config.zncc_weight > 0
+    share = config.subpixel_zncc_weight  # the rules of _detail_share that need no light field
+    return (_detail_cost(config, has_validity) == "luminance" and config.subpixel and share is not None
+            and config.zncc_weight > 0 and not math.isclose(share, config.zncc_weight)
             and min_side_px >= config.zncc_min_size_px)
 
 
@@ -550,13 +552,21 @@ def _cost_stage_bytes(lf: LightField, config: DepthConfig, n_labels: int, device
     # weights) sit beside the views; C_μ1, C_μ2 and C_μ come back as numpy volumes
     per_view_planes = 1 + int(bool(config.sample_weights))
     zncc_volumes = 2 if config.zncc_weight > 0 and min(h, w) >= config.zncc_min_size_px else 0  # C_ZNCC, blend
-    stage = (workers * plan.peak_bytes + (3 + zncc_volumes + 2 * int(luminance)) * 4 * n_labels * h * w
+    pair_volumes = 2 if (config.pair_weight > 0 or config.pair_saturated_weight > 0) else 0  # the pair cost, its blend
+    stage = (workers * plan.peak_bytes + (3 + zncc_volumes + 2 * int(luminance) + pair_volumes) * 4 * n_labels * h * w
              + per_view_planes * u * v * h * w * 4)
     return max(stage, later)
 
 
+#: Why ``subpixel_detail_cost="luminance"`` cannot run (the OpenCV cost path has no grey C_μ).
+_LUMINANCE_NEEDS_BATCHED = ("DepthConfig.subpixel_detail_cost='luminance' needs the batched cost stage: "
+                            "cost_backend 'torch' and shift_method phase, cubic, sinc or auto (not 'opencv' or 'linear')")
+
+
 def _check_input(lf: LightField, config: DepthConfig, n_labels: int) -> None:
     u, v, h, w, _ = lf.views.shape
+    if config.subpixel_detail_cost == "luminance" and not _uses_batched_cost(config):
+        raise DepthError(_LUMINANCE_NEEDS_BATCHED)
     if u * v < 3:
         raise DepthError(f"depth needs at least 3 views (a centre and two others), got {u}x{v}")
     if h < 16 or w < 16:
@@ -827,7 +837,7 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
         diagnostics["excluded_views"] = {f"{lf_n.centre_index[0] + du},{lf_n.centre_index[1] + dv}": why
                                          for (du, dv), why in bad.items()}
         if flat.log_gain_rms:
-            diagnostics["photometric"] = {"mode": config.photometric,
+            diagnostics["photometric"] = {"mode": config.photometric, **flat_field_options(config),
                                           "max_log_gain_rms": max(flat.log_gain_rms.values()),
                                           "max_residual_rms": max(flat.residual_rms.values() or [0.0])}
         diagnostics["weighted_share"] = 0.0 if weights is None else float(np.mean(weights < 0.999))
@@ -921,9 +931,8 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
     detail_cost = _detail_cost(config, lf_n.validity is not None)
     want_luminance = _wants_luminance(config, lf_n.validity is not None, min(h, w))
     diagnostics["subpixel_detail_cost"] = detail_cost
-    if want_luminance and not _uses_batched_cost(config, shift_method):
-        raise DepthError("DepthConfig.subpixel_detail_cost='luminance' needs the batched cost stage "
-                         f"(shift_method phase, cubic or sinc and cost_backend 'batched'), not shift {shift_method!r}")
+    if want_luminance and not _uses_batched_cost(config, shift_method):  # _check_input refused the rest
+        raise DepthError(_LUMINANCE_NEEDS_BATCHED)
     luminance_volume: list = [None]
     volume = timer.run("cost", cost)
     use_zncc = config.zncc_weight > 0 and min(h, w) >= config.zncc_min_size_px

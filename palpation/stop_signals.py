@@ -14,8 +14,9 @@ exactly the Ctrl-C path; :func:`exit_status` gives the command's status, ``128 +
 reports a death by that signal: 130 for SIGINT, 143 for SIGTERM, 129 for SIGHUP.  A supervising
 script can tell a finished session (0), a fault (1), a user error (2) and a stop by a signal.
 
-* A second signal while the first one's shutdown runs is ignored, so a supervisor that sends
-  SIGTERM twice cannot cut the zeroing short; SIGKILL still ends everything (then the parent's
+* A second signal while the first one's shutdown runs is ignored - SIGINT included, whichever of
+  the three came first - so a supervisor that sends SIGTERM twice, or a Ctrl-C on top of a
+  SIGTERM, cannot cut the zeroing short; SIGKILL still ends everything (then the parent's
   :meth:`palpation.realtime.ServoProcess.zero_after_crash` and the firmware keep-alive guard).
 * A signal that is ignored when the command starts (``nohup``'s SIGHUP) stays ignored, and
   handlers someone else installed are left alone.
@@ -80,12 +81,18 @@ def signals_end_session(signums: tuple[int, ...] = STOP_SIGNALS) -> Iterator[Non
         if raised:  # the first one's shutdown (zeroing, closing, saving) is running: let it finish
             return
         raised.append(signum)
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt  # Ctrl-C as Python raises it (exit status 130)
         raise SessionSignal(signum)
 
     previous = {}
     for signum in signums:
         if signal.getsignal(signum) == signal.SIG_DFL:
             previous[signum] = signal.signal(signum, handler)
+    # Ctrl-C shares the "first signal wins" rule, so that a SIGTERM during a Ctrl-C's shutdown (or
+    # a Ctrl-C during a SIGTERM's) cannot cut the zeroing short; only Python's own handler is replaced
+    if previous and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        previous[signal.SIGINT] = signal.signal(signal.SIGINT, handler)
     try:
         yield
     finally:

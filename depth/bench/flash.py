@@ -55,6 +55,8 @@ def _estimate(lf, **overrides) -> np.ndarray:
 
 def _mse(d: np.ndarray, truth: np.ndarray, mask: np.ndarray | None = None) -> float:
     err = ((np.asarray(d, np.float64) - truth) ** 2)[BORDER:-BORDER, BORDER:-BORDER]
+    if mask is not None and not mask.any():
+        return float("nan")  # no such pixel in this scene (e.g. nothing clips): no figure, no warning
     return float(err.mean() if mask is None else err[mask].mean())
 
 

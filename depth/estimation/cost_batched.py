@@ -433,7 +433,7 @@ class _Accumulators:
             elif one:
                 target.addcmul_(cost[0], factor[0])  # the product and the sum in one pass
             else:
-                target += (cost * factor).sum(dim=0)
+                target += cost.mul_(factor).sum(dim=0)  # blocks of several pairs: fresh tensors, no reuse
         if weight is not None:
             self.weight[half][labels] += weight[0] if one else weight.sum(dim=0)
 

@@ -198,3 +198,19 @@ def test_the_luminance_cost_is_c_mu1_on_the_grey_image(rng):
     np.testing.assert_array_equal(c1_colour, plain1)
     np.testing.assert_array_equal(c2_colour, plain2)
     assert np.abs(lum["c_mu1"] - c1_colour).max() > 1e-3
+
+
+@pytest.mark.parametrize("plan", [BatchPlan(1, 1, (0, 0), 5, 0), BatchPlan(3, 2, (0, 0), 5, 0),
+                                  BatchPlan(8, 7, (0, 0), 5, 0)])
+def test_the_luminance_cost_is_the_same_in_every_block_plan_with_split_halves(rng, plan):
+    views, values, validity = _views(rng)
+    grey = np.repeat(views.mean(axis=-1, keepdims=True), 3, axis=-1).astype(np.float32)
+    disps = np.linspace(-0.2, 0.8, 7)
+    offsets = [(a, b) for a in range(-2, 3) for b in range(-2, 3) if (a, b) != (0, 0)]
+    view_weights = {o: 0.5 + 0.1 * (i % 5) for i, o in enumerate(offsets)}
+    lum, split = {}, {}
+    c1, _ = build_cost_volumes_batched(grey, values, disps, tau1=0.05, tau2=0.01, validity=validity,
+                                       view_weights=view_weights, split_labels=split, plan=plan, luminance=lum,
+                                       threads=2)
+    np.testing.assert_allclose(lum["c_mu1"], c1, rtol=1e-5, atol=1e-7)
+    assert set(split) == {"a", "b"}

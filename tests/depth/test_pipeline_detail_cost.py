@@ -43,3 +43,21 @@ def test_a_detail_cost_it_cannot_compute_is_a_clear_error(scene):
     with pytest.raises(DepthError, match="batched cost stage"):
         estimate(scene, DepthConfig(subpixel_detail_cost="luminance", shift_method="linear", n_labels=5, threads=1),
                  track_memory=False)
+
+
+def test_luminance_refuses_the_opencv_path_before_any_stage_and_auto_falls_back(scene):
+    decoded = _with_validity(scene)
+    with pytest.raises(DepthError, match="cost_backend 'torch'"):
+        estimate(decoded, DepthConfig(subpixel_detail_cost="luminance", cost_backend="opencv", n_labels=5, threads=1),
+                 track_memory=False)
+    _, _, diag = estimate(decoded, DepthConfig(cost_backend="opencv", n_labels=5, threads=1, uncertainty=False),
+                          track_memory=False)
+    assert diag["subpixel_detail_cost"] == "c_mu"  # auto: the OpenCV path has no grey C_μ
+
+
+def test_luminance_with_the_uncertainty_halves_and_the_estimate(scene):
+    decoded = _with_validity(scene)
+    disparity, hf, diag = estimate(decoded, DepthConfig(n_labels=9, threads=1), track_memory=False)
+    assert diag["subpixel_detail_cost"] == "luminance"
+    assert hf.z_std_m is not None and np.isfinite(hf.z_std_m).all() and np.isfinite(disparity).all()
+    assert diag["photometric"]["poly_degree"] == 4 and diag["photometric"]["passes"] == 2  # what ran, recorded

@@ -44,6 +44,25 @@ def test_sigterm_raises_once_then_lets_the_shutdown_finish_and_the_default_comes
     assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
 
 
+@needs_default_sigterm
+@pytest.mark.parametrize("first,second", [(signal.SIGTERM, signal.SIGINT), (signal.SIGINT, signal.SIGTERM)])
+def test_a_ctrl_c_and_a_sigterm_one_after_the_other_raise_once(first, second):
+    """Mixed signals during the shutdown: the second is ignored, whichever came first."""
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finished = []
+    with pytest.raises(KeyboardInterrupt) as err:
+        with signals_end_session():
+            try:
+                os.kill(os.getpid(), first)
+                pytest.fail(f"{first.name} did not raise")
+            finally:
+                os.kill(os.getpid(), second)  # during the zeroing: must not raise again
+                finished.append("zeroed")
+    assert finished == ["zeroed"]
+    assert exit_status(err.value) == 128 + int(first)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+
+
 def test_an_ignored_signal_stays_ignored():
     previous = signal.signal(signal.SIGHUP, signal.SIG_IGN)  # as under nohup
     try:

@@ -36,8 +36,8 @@ import numpy as np
 
 from depth.estimation.metrics import disparity_metrics, wrinkle_depth_recovery, wrinkle_fidelity
 from depth.lightfield.model import LightField
-from depth.synthetic.camera import CameraModel, view_vignetting
-from depth.synthetic.lightfield import SynthConfig, synthesize_lightfield
+from depth.synthetic.camera import CameraModel, draw_view
+from depth.synthetic.lightfield import SynthConfig, camera_rng, synthesize_lightfield
 from depth.synthetic.skin_model import SkinParameters
 
 __all__ = ["SETS", "CAMERA_CASES", "ORACLE_CASES", "LIGHT_CASES", "scene_config", "make_scene", "scene_metrics",
@@ -90,22 +90,20 @@ def scene_config(which: str, seed: int, case: str = "equal", light: str = "diffu
 
 def true_view_gains(config: SynthConfig) -> np.ndarray:
     """The gain (U, V, H, W, 3) float64 that :func:`depth.synthetic.camera.apply_camera` gave each
-    view of ``config``'s light field: vignetting x exposure x white balance, the per-view random
-    numbers replayed in the renderer's order (not for lenslet-rendered scenes)."""
+    view of ``config``'s light field (vignetting x exposure x white balance), its random draws
+    replayed by :func:`depth.synthetic.camera.draw_view` from the renderer's generator (not for
+    lenslet-rendered or devignetted scenes, whose views are divided again after the noise)."""
     cam = config.camera
-    if cam.lenslet:
-        raise ValueError("true_view_gains: a lenslet-rendered scene's gains are the decoder's, not the camera's")
-    n, (h, w) = config.n_views, config.shape
+    if cam.lenslet or cam.devignetted:
+        raise ValueError("true_view_gains: a lenslet-rendered or devignetted scene's gains are not the camera's "
+                         "before the noise")
+    n, shape = config.n_views, tuple(config.shape)
     centre = n // 2
-    rng = np.random.default_rng(np.random.SeedSequence([config.seed, 0x5EED]))  # as synthesize_lightfield
-    gains = np.empty((n, n, h, w, 3), np.float64)
+    rng = camera_rng(config.seed)
+    gains = np.empty((n, n, *shape, 3), np.float64)
     for u in range(n):
         for v in range(n):
-            exposure = cam.exposure * (1.0 + rng.uniform(-cam.exposure_jitter, cam.exposure_jitter))
-            balance = 1.0 + rng.uniform(-cam.white_balance_jitter, cam.white_balance_jitter, 3)
-            rng.standard_normal((h, w, 3))  # the view's noise
-            rng.uniform(-1.0, 1.0, 5)  # its devignetting residue
-            gains[u, v] = (exposure * view_vignetting(cam, n, (h, w), u - centre, v - centre))[..., None] * balance
+            gains[u, v] = draw_view(cam, n, shape, u - centre, v - centre, rng).gain
     return gains
 
 

@@ -46,7 +46,7 @@ import numpy as np
 # the real camera's optics (light-field input), rendered with by every generator
 from depth.lightfield.lytro_optics import LYTRO_SPACING_M, LYTRO_VIEW_ANGLE_STEP_DEG, lytro_depth_per_disparity_m
 
-__all__ = ["CameraModel", "LYTRO_VIEW_ANGLE_STEP_DEG", "LYTRO_SPACING_M", "lytro_depth_per_disparity_m",
+__all__ = ["CameraModel", "ViewDraws", "draw_view", "LYTRO_VIEW_ANGLE_STEP_DEG", "LYTRO_SPACING_M", "lytro_depth_per_disparity_m",
            "view_vignetting", "apply_camera", "render_through_lenslets"]
 
 
@@ -119,6 +119,34 @@ def _smooth_residue(rng: np.random.Generator, shape: tuple[int, int], amplitude:
     return 1.0 + amplitude * field / peak
 
 
+@dataclass(frozen=True)
+class ViewDraws:
+    """One view's random numbers, drawn in the renderer's order (:func:`draw_view`)."""
+
+    exposed_vignetting: np.ndarray  # (H, W): exposure x vignetting
+    balance: np.ndarray  # (3,) white-balance gains
+    noise: np.ndarray  # (H, W, 3) standard normal
+    residue: np.ndarray  # (H, W) the devignetting's relative error field
+
+    @property
+    def gain(self) -> np.ndarray:
+        """(H, W, 3) the view's gain before the noise: vignetting x exposure x white balance."""
+        return self.exposed_vignetting[..., None] * self.balance
+
+
+def draw_view(camera: CameraModel, n_views: int, shape: tuple[int, int], du: int, dv: int,
+              rng: np.random.Generator) -> ViewDraws:
+    """View (du, dv)'s gain and the random numbers :func:`apply_camera` uses, from ``rng`` in its
+    order (exposure, white balance, noise, residue): the one place that order lives, so that a
+    benchmark can replay a light field's true gains (``depth.bench.cases.true_view_gains``)."""
+    vignetting = view_vignetting(camera, n_views, shape, du, dv)
+    exposure = camera.exposure * (1.0 + rng.uniform(-camera.exposure_jitter, camera.exposure_jitter))
+    balance = 1.0 + rng.uniform(-camera.white_balance_jitter, camera.white_balance_jitter, 3)
+    noise = rng.standard_normal(tuple(shape) + (3,))
+    residue = _smooth_residue(rng, shape, camera.devignetting_residue)
+    return ViewDraws(exposed_vignetting=exposure * vignetting, balance=balance, noise=noise, residue=residue)
+
+
 def apply_camera(radiance: np.ndarray, camera: CameraModel, n_views: int, du: int, dv: int,
                  rng: np.random.Generator) -> np.ndarray:
     """One view's radiance (H, W, 3, linear) -> the camera's 8-bit view, float values k/255.
@@ -129,15 +157,13 @@ def apply_camera(radiance: np.ndarray, camera: CameraModel, n_views: int, du: in
     """
     radiance = np.asarray(radiance, dtype=np.float64)
     shape = radiance.shape[:2]
-    vignetting = view_vignetting(camera, n_views, shape, du, dv)
-    exposure = camera.exposure * (1.0 + rng.uniform(-camera.exposure_jitter, camera.exposure_jitter))
-    balance = 1.0 + rng.uniform(-camera.white_balance_jitter, camera.white_balance_jitter, 3)
-    signal = np.clip(radiance * (exposure * vignetting)[..., None] * balance, 0.0, 1.0)
+    draws = draw_view(camera, n_views, shape, du, dv, rng)
+    signal = np.clip(radiance * draws.exposed_vignetting[..., None] * draws.balance, 0.0, 1.0)
     sigma = np.sqrt(camera.noise_gain * signal + camera.noise_floor ** 2)
-    noisy = np.clip(signal + sigma * rng.standard_normal(signal.shape), 0.0, 1.0)  # saturates at full scale
-    residue = _smooth_residue(rng, shape, camera.devignetting_residue)
+    noisy = np.clip(signal + sigma * draws.noise, 0.0, 1.0)  # saturates at full scale
     if camera.devignetted:
-        noisy = np.clip(noisy / (vignetting * residue)[..., None], 0.0, 1.0)
+        vignetting = view_vignetting(camera, n_views, shape, du, dv)
+        noisy = np.clip(noisy / (vignetting * draws.residue)[..., None], 0.0, 1.0)
     return np.round(noisy * 255.0) / 255.0
 
 

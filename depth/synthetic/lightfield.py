@@ -206,6 +206,12 @@ def _shading(c: SynthConfig, height: np.ndarray, normals: np.ndarray, oiliness: 
     return ambient + gain * lambert * shadow, light_vec, c.specular * oiliness * shadow, c.shininess
 
 
+def camera_rng(seed: int) -> np.random.Generator:
+    """The generator of a light field's camera noise and per-view draws (views in row-major order,
+    :func:`depth.synthetic.camera.draw_view` each)."""
+    return np.random.default_rng(np.random.SeedSequence([seed, 0x5EED]))
+
+
 def synthesize_lightfield(config: SynthConfig | None = None) -> LightField:
     """Render a skin light field (U = V = ``n_views``) with ground truth; see the module doc."""
     c = config or SynthConfig()
@@ -225,7 +231,7 @@ def synthesize_lightfield(config: SynthConfig | None = None) -> LightField:
                                                               patch.oiliness.astype(np.float64), fine_spacing)
     falloff = _falloff(height.shape, c.light_falloff, math.radians(c.light_azimuth_deg))
     diffuse = albedo * (irradiance * falloff)[..., None]
-    rng = np.random.default_rng(np.random.SeedSequence([c.seed, 0x5EED]))
+    rng = camera_rng(c.seed)
     n = LENSLET_SOURCE_VIEWS if cam.lenslet else c.n_views
     centre = n // 2
     views = np.empty((n, n, rows, cols, 3), dtype=np.float32)

@@ -99,5 +99,6 @@ def test_true_view_gains_replay_the_renderers_vignetting_exposure_and_balance():
     bright = flat["equal"] > 0.2  # 8-bit rounding is a small share of these values
     rel = np.abs(flat["vignetted"] - flat["equal"])[bright] / flat["equal"][bright]
     assert np.median(rel) < 0.01 and np.percentile(rel, 99) < 0.04
-    with pytest.raises(ValueError, match="lenslet"):
-        true_view_gains(scene_config("tuned", 1, "lenslet", size=32, n_views=5))
+    for case in ("lenslet", "devignetted"):
+        with pytest.raises(ValueError, match="devignetted"):
+            true_view_gains(scene_config("tuned", 1, case, size=32, n_views=5))

@@ -126,9 +126,10 @@ class DepthConfig:
     photometric: str = "poly"  # flat-field mode; "none" = the published costs as they are
     photometric_sigma_px: float = 8.0  # low-pass of the gain fields
     # ours, measured (assets/docs/depth.md, section 2): a quartic fitted twice takes vignetted views from
-    # 1.21x / 1.42x to 1.07x / 1.20x the equal case; its errors under grazing and flash light are the
+    # 1.21x / 1.425x to 1.07x / 1.20x the equal case; its errors under grazing and flash light are the
     # quadratic's (their ratios to diffuse light rise because the diffuse error falls); fitted on every
     # second sample (photometric.FIT_STRIDE) it costs about 0.15 s more than the quadratic once at 380²
+    # (a development measurement, one thread: assets/docs/performance.md, fifth round)
     photometric_poly_degree: int | None = None  # total degree of the "poly" mode's log-gain polynomial (None: 4)
     photometric_passes: int | None = None  # the flat-field repeated on its own output (None: 2; 1: once)
     sample_weights: bool = False  # saturated / black samples excluded per pixel and view (measured: off)

@@ -6,7 +6,7 @@ flash, grazing light) of the tuned and of the held-out set (first seed, 96² px,
 Variants: the ZNCC term of C_μ (:mod:`depth.estimation.zncc`) off, over all views, at other
 shares, with a smaller window; the round-1 default (no ZNCC, the narrower range padding); the
 flat-field as a local gain field (the ratio of the aligned low-passes) instead of the fitted
-quadratic; Eq. 5's phase shift or cubic interpolation always, instead of the default's choice
+polynomial; Eq. 5's phase shift or cubic interpolation always, instead of the default's choice
 (phase unless more than 0.1 % of the samples are saturated); saturated/black samples excluded
 (alone and with the specular down-weighting); τ from the noise at 4 σ instead of 16 σ; the hole
 filling as the paper reads ("raise") instead of symmetric.  (Measured in an earlier run and

@@ -6,8 +6,8 @@
    pipeline on the camera cases of :mod:`depth.bench.cases` (diffuse light), tuned and
    held-out: ``none`` (the costs as published), ``gain`` (one gain per view and channel),
    ``lowpass_naive`` (ratio of low-passes, no alignment), ``lowpass`` (the same after
-   bringing each view into register with the coarse sweep's map), ``poly`` (a quadratic fitted
-   to the aligned log ratio; the default).
+   bringing each view into register with the coarse sweep's map), ``poly`` (a polynomial fitted
+   to the aligned log ratio, the pipeline's degree and passes; the default).
 2. **The real Lytro scene** ``scene_2067_9x9`` (devignetted, disparities up to 2 px; no ground
    truth), ``--lytro``: today's map (the configuration of main before issue 10: Eq. 5 phase shift,
    no flat-fielding, τ = 0.5, the raising hole fill, range -1...2.5 px over 36 labels, as in the

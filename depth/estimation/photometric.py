@@ -12,9 +12,11 @@ Flat-fielding with parallax in mind (:func:`flat_field`)
     taken without alignment eats real structure).  The per-channel log ratio of the two
     low-passes (Gaussian, ``sigma_px``) is then, by ``mode``:
 
-    * ``"poly"`` (default): fitted by a quadratic polynomial in (x, y), weighted by the
-      samples' validity and robustly re-weighted (Tukey) so highlights and shadows do not
-      bend it - a gain field cannot carry structure finer than the whole view;
+    * ``"poly"`` (default): fitted by a polynomial in (x, y) of total degree ``poly_degree``
+      (the pipeline's default a quartic, fitted twice: ``depth.pipeline.flat_field_options``;
+      this function's own default the quadratic once), weighted by the samples' validity and
+      robustly re-weighted (Tukey) so highlights and shadows do not bend it - a gain field
+      cannot carry structure finer than a large fraction of the view;
     * ``"lowpass"``: used as it is (the ratio of the aligned low-passes);
     * ``"lowpass_naive"``: the ratio of low-passes without alignment (the naive form);
     * ``"gain"``: one gain per view and channel (ratio of the aligned means).

@@ -30,9 +30,12 @@ import argparse
 import resource
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from depth.estimation.heightfield import Heightfield
 
 __all__ = ["StepClock", "make_map", "time_prepare", "time_servo_start", "main"]
 
@@ -48,7 +51,7 @@ class StepClock:
         self.times.extend([time.perf_counter()] * int(n))
 
 
-def make_map(cells: int, spacing_m: float, with_std: bool, seed: int = 3):
+def make_map(cells: int, spacing_m: float, with_std: bool, seed: int = 3) -> Heightfield:
     """A ``cells`` x ``cells`` skin heightfield with correlated error (and a smooth ``z_std_m``)."""
     from scipy import ndimage
 
@@ -65,7 +68,7 @@ def make_map(cells: int, spacing_m: float, with_std: bool, seed: int = 3):
     return Heightfield(hf.z, hf.spacing_m, hf.metadata, z_std_m=std)
 
 
-def time_prepare(hf) -> tuple[dict[str, Any], np.ndarray]:
+def time_prepare(hf: Heightfield) -> tuple[dict[str, Any], np.ndarray]:
     """Wall times of :func:`~palpation.live_loop.prepare_touchable` (total, denoising) and its heights."""
     from palpation.live_loop import prepare_touchable
 
@@ -78,7 +81,7 @@ def time_prepare(hf) -> tuple[dict[str, Any], np.ndarray]:
             "steps_done": len(clock.times), "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}, heights
 
 
-def time_servo_start(hf, heights: np.ndarray) -> float:
+def time_servo_start(hf: Heightfield, heights: np.ndarray) -> float:
     """Seconds :meth:`ServoProcess.start` takes on the simulated stylus with ``heights`` prepared."""
     from palpation.realtime import ServoProcess
 

@@ -45,9 +45,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import ndimage
+
+if TYPE_CHECKING:
+    from palpation.local_wiener import ProgressBar
 
 __all__ = ["NoiseSpectrum", "estimate_noise_std", "estimate_noise_spectrum", "denoise_wiener",
            "denoise_with_std", "claim_scale", "CORRELATION_GRID_CELLS"]
@@ -204,7 +208,8 @@ def _gain(spec: _Spectrum, noise: NoiseSpectrum, mean_noise: NoiseSpectrum | Non
 
 
 def denoise_wiener(z: np.ndarray, noise: NoiseSpectrum | float | None = None,
-                   patch_cells: int | None = None, pilot: str = "threshold", progress=None) -> np.ndarray:
+                   patch_cells: int | None = None, pilot: str = "threshold",
+                   progress: ProgressBar | None = None) -> np.ndarray:
     """Wiener filter of a height map (float64, unit of ``z``).
 
     ``noise``: a :class:`NoiseSpectrum`, a white-noise standard deviation, or ``None`` for
@@ -260,7 +265,8 @@ def claim_scale(z: np.ndarray, z_std_m: np.ndarray) -> float:
 
 def denoise_with_std(z: np.ndarray, z_std_m: np.ndarray, correlation_cells: float | None = None,
                      check_claim: bool = True, patch_cells: int | None = None,
-                     pilot: str = "threshold", progress=None) -> np.ndarray:
+                     pilot: str = "threshold",
+                     progress: ProgressBar | None = None) -> np.ndarray:
     """Locally stationary Wiener filter driven by each cell's 1σ uncertainty ``z_std_m``.
 
     ``correlation_cells``: the error's correlation length; ``None`` fits it to the spectrum

@@ -28,6 +28,8 @@ skin that the thresholding of one noisy patch does not have; the second stage is
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 
 __all__ = ["denoise_local", "threshold_pilot", "PILOTS", "DEFAULT_PILOT", "dct_basis", "patch_cells", "patch_stride",
@@ -76,7 +78,15 @@ def pass_steps(shape: tuple[int, int], n: int) -> int:
     return -(-rows // _CHUNK_ROWS)
 
 
-def announce_steps(progress, steps: int) -> None:
+class ProgressBar(Protocol):
+    """What the denoisers need of a progress bar (a ``tqdm`` bar): a ``total`` and ``update(n)``."""
+
+    total: int | float | None
+
+    def update(self, n: int = 1) -> object: ...
+
+
+def announce_steps(progress: ProgressBar | None, steps: int) -> None:
     """Add ``steps`` to the total of ``progress`` (a ``tqdm`` bar, or ``None``: nothing); the bar
     shows it at its next update (no redraw here, so a bar with a ``delay`` stays hidden until then)."""
     if progress is not None and steps:
@@ -122,7 +132,7 @@ def _idct2(y: np.ndarray, basis: np.ndarray) -> np.ndarray:
     return fft.idctn(y, axes=(-2, -1), norm="ortho", workers=1)
 
 
-def _pass(padded: np.ndarray, n: int, step: int, gain_of, basis: np.ndarray, progress=None) -> np.ndarray:
+def _pass(padded: np.ndarray, n: int, step: int, gain_of, basis: np.ndarray, progress: ProgressBar | None = None) -> np.ndarray:
     """One sliding-window pass: each patch's DCT scaled by ``gain_of(coefficients, rows)``
     (returns the scaled coefficients and the weights), inverted and averaged back;
     ``progress.update(1)`` after each chunk of patch rows."""
@@ -169,7 +179,7 @@ def _setup(z: np.ndarray, std_m: float, correlation_cells: float, n: int):
 
 
 def _hard_pass(padded: np.ndarray, n: int, step: int, basis: np.ndarray, variance: np.ndarray,
-               progress=None) -> np.ndarray:
+               progress: ProgressBar | None = None) -> np.ndarray:
     """The first stage on the padded map: coefficients under :data:`HARD_THRESHOLD` noise sigmas zeroed."""
     threshold = HARD_THRESHOLD * np.sqrt(variance)
 
@@ -181,7 +191,7 @@ def _hard_pass(padded: np.ndarray, n: int, step: int, basis: np.ndarray, varianc
     return _pass(padded, n, step, hard, basis, progress)
 
 
-def threshold_pilot(z: np.ndarray, std_m: float, correlation_cells: float, n: int, progress=None) -> np.ndarray:
+def threshold_pilot(z: np.ndarray, std_m: float, correlation_cells: float, n: int, progress: ProgressBar | None = None) -> np.ndarray:
     """The filter's own first stage alone (hard thresholding of each patch's DCT; float64, unit of
     ``z``): what :func:`denoise_local` uses as its pilot with ``pilot="threshold"``.  ``progress``:
     a ``tqdm`` bar advanced once per chunk of patch rows (:func:`pass_steps` steps)."""
@@ -193,7 +203,7 @@ def threshold_pilot(z: np.ndarray, std_m: float, correlation_cells: float, n: in
 
 
 def denoise_local(z: np.ndarray, std_m: float, correlation_cells: float, n: int,
-                  pilot: np.ndarray | str | None = None, progress=None) -> np.ndarray:
+                  pilot: np.ndarray | str | None = None, progress: ProgressBar | None = None) -> np.ndarray:
     """Two-stage sliding-window DCT Wiener filter of ``z`` (float64, unit of ``z``) for error of
     ``std_m`` rms correlated over ``correlation_cells`` (see the module docstring); ``n``: the
     patch side, cells (reduced to the map's smaller side).

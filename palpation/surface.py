@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import ndimage
@@ -54,6 +55,9 @@ from palpation.denoise import denoise_wiener, denoise_with_std, estimate_noise_s
 from palpation.local_wiener import DEFAULT_PILOT, PILOTS, patch_cells
 from palpation.params import non_negative, positive
 from palpation.tip import tip_surface
+
+if TYPE_CHECKING:
+    from palpation.local_wiener import ProgressBar
 
 __all__ = ["Surface", "SurfaceParams", "estimate_noise_std", "estimate_noise_spectrum", "denoise_wiener",
            "touchable_heights", "bandlimited_heights", "skin_lowpass", "upsample_factor", "surface_progress",
@@ -103,7 +107,7 @@ class SurfaceParams:
 
 
 def denoised_heights(z: np.ndarray, params: SurfaceParams, z_std_m: np.ndarray | None,
-                     spacing_m: tuple[float, float], progress=None) -> np.ndarray:
+                     spacing_m: tuple[float, float], progress: ProgressBar | None = None) -> np.ndarray:
     """``z`` (metres) after the noise rejection ``params.denoise`` (float64, metres).
 
     ``spacing_m`` (dy, dx), metres: the grid's spacing, which sets the locally adaptive
@@ -125,7 +129,7 @@ def denoised_heights(z: np.ndarray, params: SurfaceParams, z_std_m: np.ndarray |
 
 
 def touchable_heights(z: np.ndarray, spacing_m: tuple[float, float], params: SurfaceParams,
-                      z_std_m: np.ndarray | None = None, progress=None) -> np.ndarray:
+                      z_std_m: np.ndarray | None = None, progress: ProgressBar | None = None) -> np.ndarray:
     """The touchable height map (float64, metres): denoised, the tip's surface over it, band-limited.
 
     With a band limit the map is resampled :func:`upsample_factor` times finer over the same
@@ -142,7 +146,7 @@ def touchable_heights(z: np.ndarray, spacing_m: tuple[float, float], params: Sur
     return out
 
 
-def surface_progress(shape: tuple[int, ...], spacing_m: tuple[float, float]):
+def surface_progress(shape: tuple[int, ...], spacing_m: tuple[float, float]) -> ProgressBar:
     """A ``tqdm`` bar on stderr for :func:`touchable_heights` of a map of ``shape`` cells at ``spacing_m``
     (metres); it appears only after :data:`PROGRESS_DELAY_S`, so a small map prints nothing, and only
     when stderr is a terminal (a log or a test's captured output gets no carriage-return lines)."""

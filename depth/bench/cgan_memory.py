@@ -159,6 +159,7 @@ def run_cases(cases: Sequence[tuple[str, str, str, int, int, int]] = CASES,
 
 
 def to_markdown(result: dict[str, Any]) -> str:
+    """The report's Markdown: the cases' measured and estimated peaks and the formula."""
     from depth.illumination import cgan
     from depth.report import markdown_table
 
@@ -177,6 +178,7 @@ def to_markdown(result: dict[str, Any]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m depth.bench.cgan_memory``: run the cases and write the report (Markdown + JSON)."""
     from depth.report import add_report_option, command_line, publish_report
 
     parser = argparse.ArgumentParser(prog="python -m depth.bench.cgan_memory", description=__doc__.splitlines()[0])

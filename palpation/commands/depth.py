@@ -49,6 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="flat-field passes, each on the previous one's output (default 2)")
     parser.add_argument("--zncc-weight", type=float, default=None,
                         help="share of the ZNCC term in C_mu, 0..1 (default: the method's; paper 0.85, baselines 0)")
+    parser.add_argument("--detail-cost", choices=("auto", "c_mu", "luminance"), default=None,
+                        help="cost of the detail-keeping sub-label refinement (default auto: the grey image's for "
+                             "views decoded from a lenslet image, which carry a validity map; else C_mu)")
     parser.add_argument("--hole-fill", choices=("raise", "symmetric", "confidence"), default=None,
                         help="hole-filling rule (default symmetric; raise = the paper as read)")
     parser.add_argument("--spacing-um", type=float, default=None, help="object-side pixel size, micrometres")
@@ -66,7 +69,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 #: ``palpate depth`` options passed to :class:`depth.pipeline.DepthConfig` as they are (option -> field)
 _PLAIN_OPTIONS = {"labels": "n_labels", "shift": "shift_method", "normalise": "normalise", "guide": "guide",
                   "photometric": "photometric", "photometric_degree": "photometric_poly_degree",
-                  "photometric_passes": "photometric_passes", "zncc_weight": "zncc_weight", "hole_fill": "hole_fill_mode"}
+                  "photometric_passes": "photometric_passes", "zncc_weight": "zncc_weight", "hole_fill": "hole_fill_mode",
+                  "detail_cost": "subpixel_detail_cost"}
 #: options given in micrometres (option -> field in metres)
 _MICROMETRE_OPTIONS = {"spacing_um": "spacing_m", "depth_per_disparity_um": "depth_per_disparity_m"}
 

@@ -125,6 +125,10 @@ def test_depth_command_passes_the_flat_field_degree_and_passes(small_lightfield,
                  "--diagnostics", str(tmp_path / "p.json"), "--quiet"]) == 0
     config = json.loads((tmp_path / "p.json").read_text())["config"]
     assert (config["photometric_poly_degree"], config["photometric_passes"]) == (4, 2)
+    assert main(["depth", str(small_lightfield), "-o", str(out), "--detail-cost", "luminance", "--labels", "9",
+                 "--view-radius", "1", "--threads", "1", "--no-preview", "--diagnostics", str(tmp_path / "l.json"),
+                 "--quiet"]) == 0
+    assert json.loads((tmp_path / "l.json").read_text())["config"]["subpixel_detail_cost"] == "luminance"
     assert main(["depth", str(small_lightfield), "-o", str(out), "--photometric-passes", "0", "--quiet"]) == 2
     assert "photometric_passes" in capsys.readouterr().err
     # a degree or passes the chosen flat-field would ignore are refused, not silently dropped

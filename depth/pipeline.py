@@ -921,21 +921,19 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
             diagnostics["cost_device"] = "cpu (OpenCV)"
             c_mu1, c_mu2 = build_cost_volumes(views, vals, disparities, shift_method=shift_method,
                                               workers=_threads(config), **kwargs)
-        if lum is not None:  # the refinement's C_μ on the grey image (subpixel_detail_cost="luminance")
-            luminance_volume[0] = combine_costs(lum["c_mu1"], c_mu2, config.alpha_mu) if need_mu2 else lum["c_mu1"]
+        grey = None  # the refinement's C_μ on the grey image (subpixel_detail_cost="luminance")
+        if lum is not None:
+            grey = combine_costs(lum["c_mu1"], c_mu2, config.alpha_mu) if need_mu2 else lum["c_mu1"]
         if not need_mu2:
-            return c_mu1
+            return c_mu1, grey
         out = combine_costs(c_mu1, c_mu2, config.alpha_mu)
         del c_mu1, c_mu2
-        return out
+        return out, grey
 
-    detail_cost = _detail_cost(config, lf_n.validity is not None)
+    # _check_input refused "luminance" without the batched stage; "auto" resolves to a batched shift
     want_luminance = _wants_luminance(config, lf_n.validity is not None, min(h, w))
-    diagnostics["subpixel_detail_cost"] = detail_cost
-    if want_luminance and not _uses_batched_cost(config, shift_method):  # _check_input refused the rest
-        raise DepthError(_LUMINANCE_NEEDS_BATCHED)
-    luminance_volume: list = [None]
-    volume = timer.run("cost", cost)
+    diagnostics["subpixel_detail_cost"] = "luminance" if want_luminance else "c_mu"
+    volume, grey_volume = timer.run("cost", cost)
     use_zncc = config.zncc_weight > 0 and min(h, w) >= config.zncc_min_size_px
     detail_share = None
     diagnostics["zncc"] = use_zncc
@@ -964,7 +962,7 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
         keep_c_mu = config.uncertainty or (config.subpixel and detail_share is not None)
         evidence_volume = volume if keep_c_mu else None
         if detail_share is None:
-            luminance_volume[0] = None
+            grey_volume = None  # the refinement runs on the matched volume: no C_μ share to take
         volume = timer.run("zncc", zncc)
     else:
         evidence_volume = None
@@ -976,12 +974,11 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
         def filtered():
             guide = GuidedFilter(ref, config.filter_radius, config.filter_eps)  # one guide for both volumes
             out = filter_cost_volume(volume, guide, threads=_threads(config))
-            ev = None if evidence_volume is None else filter_cost_volume(evidence_volume, guide, threads=_threads(config))
-            if luminance_volume[0] is not None:
-                luminance_volume[0] = filter_cost_volume(luminance_volume[0], guide, threads=_threads(config))
-            return out, ev
+            ev, grey = (None if vol is None else filter_cost_volume(vol, guide, threads=_threads(config))
+                        for vol in (evidence_volume, grey_volume))
+            return out, ev, grey
 
-        volume, evidence_volume = timer.run("filter", filtered)
+        volume, evidence_volume, grey_volume = timer.run("filter", filtered)
     keep("filter", volume)
     anchor, inliers, confidence = timer.run("confidence",
                                             lambda: confident_labels(volume, config.confidence_quantile))
@@ -1020,7 +1017,7 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
         def refine_labels():
             share = detail_share  # set only where C_μ was kept for it (evidence_volume)
             diagnostics["subpixel_zncc_weight"] = (config.zncc_weight if use_zncc else 0.0) if share is None else share
-            base = evidence_volume if luminance_volume[0] is None else luminance_volume[0]
+            base = evidence_volume if grey_volume is None else grey_volume
             detail = volume if share is None else _detail_volume(base, volume, share / config.zncc_weight)
             search = config.subpixel_search_labels if share is not None else (
                 config.subpixel_clipped_search_labels if config.subpixel_clipped_search_labels
@@ -1043,7 +1040,7 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
         else:  # the calibrated evidence is C_μ's curve and peak ratio at the chosen label (measured)
             evidence = cost_evidence(evidence_volume, labels, confident_labels(evidence_volume, 0.5)[2], split,
                                      kappa, ref, sigma, offsets)
-    del volume, evidence_volume
+    del volume, evidence_volume, grey_volume
     if config.hole_filling:
         def refine():
             mask = texture_mask(ref, config.enhance_radius, config.enhance_eps, config.enhance_boost,

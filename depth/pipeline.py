@@ -521,8 +521,9 @@ def _detail_cost(config: DepthConfig, has_validity: bool) -> str:
 
 
 def _wants_luminance(config: DepthConfig, has_validity: bool, min_side_px: int) -> bool:
-    """Whether the cost stage also sums the grey image's C_μ1 for the sub-label refinement: the
-    detail cost is luminance and the refinement runs on a C_μ share (a ZNCC term, a share set)."""
+    """Whether the cost stage may also sum the grey image's C_μ1 for the sub-label refinement (the
+    memory estimate's bound: the detail cost is luminance and the refinement may run on a C_μ share;
+    the run itself also knows whether the views clip, :func:`_detail_share`)."""
     share = config.subpixel_zncc_weight  # the rules of _detail_share that need no light field
     return (_detail_cost(config, has_validity) == "luminance" and config.subpixel and share is not None
             and config.zncc_weight > 0 and not math.isclose(share, config.zncc_weight)
@@ -762,7 +763,12 @@ def _coarse(lf_n: LightField, config: DepthConfig, offsets: list[tuple[int, int]
     given = given_disparity_range(lf_n, config)
     need_coarse = (config.photometric not in ("none", "lowpass_naive", "gain") or config.sample_weights
                    or (given is None and config.range_from_data))
-    base_w = saturation_weights(views) if (config.sample_weights or config.exclude_bad_views) else None
+    base_w = None
+    if config.sample_weights or config.exclude_bad_views:
+        peak = channel_max(views)  # one pass: the weights and the clipped share (the "auto" shift's rule)
+        diagnostics["saturated_share"] = float(np.mean(peak >= SATURATION_LEVEL))
+        base_w = saturation_weights(views, peak)
+        del peak
     coarse = None
     if need_coarse:
         search = given if given is not None else (config.sweep_min, config.sweep_max)
@@ -864,9 +870,9 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
     def saturated_share() -> float:
         """The share of clipped samples: one pass over the whole light field, made the first time a
         rule asks (the "auto" shift, the detail refinement's share), at most once."""
-        share = float(np.mean(channel_max(lf_n.views) >= SATURATION_LEVEL))
-        diagnostics["saturated_share"] = share
-        return share
+        if "saturated_share" not in diagnostics:  # the coarse stage measured it with the sample weights
+            diagnostics["saturated_share"] = float(np.mean(channel_max(lf_n.views) >= SATURATION_LEVEL))
+        return diagnostics["saturated_share"]
 
     if shift_method == "auto":
         shift_method = "cubic" if saturated_share() > config.auto_cubic_saturated_share else "phase"
@@ -930,12 +936,15 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
         del c_mu1, c_mu2
         return out, grey
 
-    # _check_input refused "luminance" without the batched stage; "auto" resolves to a batched shift
-    want_luminance = _wants_luminance(config, lf_n.validity is not None, min(h, w))
+    use_zncc = config.zncc_weight > 0 and min(h, w) >= config.zncc_min_size_px
+    # the ZNCC share of the detail-keeping refinement's volume (None: the refinement uses the matched
+    # volume), known before the cost stage so that it sums the grey-image C_μ only where it is used;
+    # _check_input refused "luminance" without the batched stage, "auto" resolves to a batched shift
+    detail_share = _detail_share(config, saturated_share) if (config.subpixel and use_zncc) else None
+    want_luminance = (detail_share is not None
+                      and _detail_cost(config, lf_n.validity is not None) == "luminance")
     diagnostics["subpixel_detail_cost"] = "luminance" if want_luminance else "c_mu"
     volume, grey_volume = timer.run("cost", cost)
-    use_zncc = config.zncc_weight > 0 and min(h, w) >= config.zncc_min_size_px
-    detail_share = None
     diagnostics["zncc"] = use_zncc
     if use_zncc:
         zncc_views = [(du, dv) for du, dv in offsets if du % config.zncc_view_step == 0
@@ -957,12 +966,9 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
                                       _threads(config), weights if config.zncc_sample_weights else None)
             return blend_zncc(volume, c_zncc, config.zncc_weight)
 
-        # the paper's C_μ, kept for z_std_m's evidence and the detail-keeping sub-label refinement
-        detail_share = _detail_share(config, saturated_share) if config.subpixel else None  # its only use
-        keep_c_mu = config.uncertainty or (config.subpixel and detail_share is not None)
+        # the paper's C_μ is kept for z_std_m's evidence and, unless the grey image's stands in, for the refinement
+        keep_c_mu = config.uncertainty or (detail_share is not None and grey_volume is None)
         evidence_volume = volume if keep_c_mu else None
-        if detail_share is None:
-            grey_volume = None  # the refinement runs on the matched volume: no C_μ share to take
         volume = timer.run("zncc", zncc)
     else:
         evidence_volume = None
@@ -1015,7 +1021,7 @@ def _run(lf, config, timer, diagnostics, progress, keep_evidence=False, keep_sta
                                                                  config.wmf_radius, config.wmf_eps))
     if config.subpixel:
         def refine_labels():
-            share = detail_share  # set only where C_μ was kept for it (evidence_volume)
+            share = detail_share  # set only where C_μ (or the grey image's) was kept for it
             diagnostics["subpixel_zncc_weight"] = (config.zncc_weight if use_zncc else 0.0) if share is None else share
             base = evidence_volume if grey_volume is None else grey_volume
             detail = volume if share is None else _detail_volume(base, volume, share / config.zncc_weight)

@@ -300,10 +300,11 @@ def flat_field(views: np.ndarray, coarse: np.ndarray | None, offsets: list[tuple
     return out
 
 
-def saturation_weights(views: np.ndarray) -> np.ndarray | None:
-    """(U, V, H, W) float32: 0 where a view is saturated (dilated by 1 px) or black, else 1; None if all 1."""
-    views = np.asarray(views, np.float32)
-    peak = channel_max(views)
+def saturation_weights(views: np.ndarray, peak: np.ndarray | None = None) -> np.ndarray | None:
+    """(U, V, H, W) float32: 0 where a view is saturated (dilated by 1 px) or black, else 1; None if all 1.
+    ``peak``: ``channel_max(views)`` when the caller has it (one pass over the light field fewer)."""
+    if peak is None:
+        peak = channel_max(np.asarray(views, np.float32))
     saturated = peak >= SATURATION_LEVEL
     weights = np.ones(peak.shape, np.float32)
     kernel = np.ones((3, 3), np.uint8)

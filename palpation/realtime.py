@@ -327,7 +327,11 @@ class ServoProcess:
         the servo process before its first tick raises :class:`~palpation.stop_signals.SessionSignal`.
         """
         timeout_s = START_TIMEOUT_S if timeout_s is None else float(timeout_s)
-        self.prepare()
+        try:
+            self.prepare()
+        except BaseException:  # a bad map, bad pilot weights, a Ctrl-C: no process ran; free the shared memory
+            self.stop()
+            raise
         self._process = self._ctx.Process(target=_servo_main, name="palpate-servo",
                                           args=(self.spec, self._stop, self._params, self._results), daemon=True)
         with _main_module_hidden():

@@ -270,7 +270,9 @@ def _session_outputs(trace_path: Path, hf, mode: str) -> None:
 
 
 def _report(result) -> None:
-    if not result.fault:
+    if result.stop_reason == "not started" and not result.fault:
+        print("palpate view: no servo loop ran (stopped while the surface was prepared); no force was commanded")
+    elif not result.fault:
         print(f"palpate view: servo loop stopped ({result.stop_reason or 'no reason given'}) after "
               f"{result.ticks} ticks; force zeroed")
     if result.trace_path:

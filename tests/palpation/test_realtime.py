@@ -209,6 +209,28 @@ def test_ctrl_c_while_preparing_stops_before_any_process_starts(hf, probe, monke
     assert probe.read()["open"] == 0.0
 
 
+def test_a_failing_surface_preparation_frees_the_shared_memory(hf, probe, monkeypatch):
+    """Bad pilot weights or a bad map while preparing: the error propagates, no process ran, and the
+    heightfield's and the live state's shared memory is gone (the viewer does not call stop then)."""
+    from multiprocessing import shared_memory
+
+    import palpation.live_loop
+
+    def broken(heightfield, progress=None):
+        raise ValueError("pilot weights file is not a pilot network")
+
+    monkeypatch.setattr(palpation.live_loop, "prepare_touchable", broken)
+    servo = _servo(hf, probe)
+    names = [servo._hf.name, servo._live.name]
+    with pytest.raises(ValueError, match="pilot weights"):
+        servo.start()
+    assert servo.pid is None and servo.result is not None and servo.result.stop_reason == "not started"
+    for name in names:
+        with pytest.raises(FileNotFoundError):
+            shared_memory.SharedMemory(name=name)
+    assert probe.read()["open"] == 0.0
+
+
 def test_dead_parent_stops_the_loop_with_zero_force(hf, probe):
     parent = mp.get_context("spawn").Process(target=orphan_servo, args=(probe.name, hf.z, hf.spacing_m))
     parent.start()

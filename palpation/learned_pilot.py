@@ -100,8 +100,11 @@ def _run_tiled(net, x: np.ndarray) -> np.ndarray:
             a0, b0 = max(0, r0 - margin), max(0, c0 - margin)
             a1, b1 = min(height, r1 + margin), min(width, c1 + margin)
             tile = x[:, a0:a1, b0:b1]
-            ph, pw = (-tile.shape[1]) % net.multiple, (-tile.shape[2]) % net.multiple
-            if ph or pw:  # the U-Net halves: reflect up to a multiple of its factor
+            # the U-Net halves: a multiple of its factor, and at least twice it, so that its deepest
+            # level is 2x2 (torch's reflect padding needs more than one cell)
+            ph, pw = (max(-(-side // net.multiple) * net.multiple, 2 * net.multiple) - side
+                      for side in tile.shape[1:])
+            if ph or pw:
                 tile = np.pad(tile, ((0, 0), (0, ph), (0, pw)), mode="reflect" if min(tile.shape[1:]) > max(ph, pw) else "symmetric")
             with torch.no_grad():
                 y = net(torch.from_numpy(np.ascontiguousarray(tile))[None])[0, 0].numpy()

@@ -182,3 +182,15 @@ def test_the_progress_bar_counts_the_learned_pilots_steps():
         bar = Bar()
         touchable_heights(noisy, (80e-6, 80e-6), SurfaceParams(pilot="learned"), z_std_m, progress=bar)
         assert bar.done == bar.total > 0
+
+
+@pytest.mark.parametrize("shape", [(6, 40), (5, 5), (9, 8), (16, 17)])
+def test_the_learned_pilot_runs_on_thin_and_tiny_maps(shape):
+    """Maps with a side of 8 cells or fewer reached the U-Net's deepest level as 1x1 and torch's
+    reflect padding failed there; they are padded to twice the net's factor now."""
+    from palpation.learned_pilot import learned_pilot
+
+    rng = np.random.default_rng(1)
+    z = rng.normal(0.0, 20e-6, shape)
+    out = learned_pilot(z, 20e-6, 1.5, 8)
+    assert out.shape == z.shape and np.isfinite(out).all()

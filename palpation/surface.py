@@ -104,6 +104,9 @@ class SurfaceParams:
             raise ValueError(f"SurfaceParams.denoise must be one of {DENOISE_METHODS}, got {self.denoise!r}")
         if self.pilot not in PILOTS:
             raise ValueError(f"SurfaceParams.pilot must be one of {PILOTS}, got {self.pilot!r}")
+        if self.pilot != DEFAULT_PILOT and self.denoise not in ("wiener", "spectral"):
+            raise ValueError(f"SurfaceParams.pilot {self.pilot!r} is the first stage of the locally adaptive filter "
+                             f"(denoise 'wiener' or 'spectral'); denoise {self.denoise!r} would ignore it")
 
 
 def denoised_heights(z: np.ndarray, params: SurfaceParams, z_std_m: np.ndarray | None,

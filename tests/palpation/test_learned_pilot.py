@@ -194,3 +194,12 @@ def test_the_learned_pilot_runs_on_thin_and_tiny_maps(shape):
     z = rng.normal(0.0, 20e-6, shape)
     out = learned_pilot(z, 20e-6, 1.5, 8)
     assert out.shape == z.shape and np.isfinite(out).all()
+
+
+def test_a_pilot_the_chosen_denoiser_would_ignore_is_refused():
+    from palpation.surface import SurfaceParams
+
+    for denoise in ("none", "white", "global"):
+        with pytest.raises(ValueError, match="would ignore it"):
+            SurfaceParams(denoise=denoise, pilot="learned")
+    SurfaceParams(denoise="spectral", pilot="learned")  # the local filter: accepted

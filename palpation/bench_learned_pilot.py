@@ -187,6 +187,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--spacings-um", nargs="+", type=float, default=list(SPACINGS_UM), help="grid spacings, µm")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
+    if not all(0.1 <= v <= 1000.0 for v in args.spacings_um):
+        parser.error("--spacings-um must lie within 0.1-1000 µm")
     from depth.report import command_line, markdown_table, write_report
 
     out = Path(args.out)

@@ -134,8 +134,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-servo", action="store_true", help="skip the servo-start measurement")
     add_report_option(parser, "surface_prepare.md")
     args = parser.parse_args(argv)
-    if min(args.sizes) < 16 or not args.spacing_um > 0:
-        parser.error("--sizes must be at least 16 cells and --spacing-um positive")
+    if min(args.sizes) < 16 or not 0.1 <= args.spacing_um <= 1000.0:
+        parser.error("--sizes must be at least 16 cells and --spacing-um within 0.1-1000 µm")
     from tqdm import tqdm
 
     spacing_m = args.spacing_um * 1e-6

@@ -271,10 +271,13 @@ def main(argv: list[str] | None = None) -> int:
     from depth.report import command_line
     from palpation.params import positive
 
-    positive("--steps", args.steps, "steps")
-    positive("--val-every", args.val_every, "steps")
-    positive("--threads", args.threads, "threads")
-    positive("--lr", args.lr, "")
+    try:
+        positive("--steps", args.steps, "steps")
+        positive("--val-every", args.val_every, "steps")
+        positive("--threads", args.threads, "threads")
+        positive("--lr", args.lr, "")
+    except ValueError as exc:
+        parser.error(str(exc))
     out = Path(args.out)
     card = train(out, args.steps, args.seed, args.lr, args.val_every, args.threads)
     command = command_line("python -m palpation.train_pilot", argv)

@@ -106,6 +106,9 @@ def load_pilot_net(path: str | os.PathLike) -> PilotNet:
     if not path.is_file():
         raise PilotWeightsError(f"learned pilot weights not found: {path} (train them with "
                                 "`python -m palpation.train_pilot --out DIR`, or use the threshold pilot)")
+    from depth.fileio import MAX_WEIGHTS_BYTES, check_zip_sizes
+
+    check_zip_sizes(path, MAX_WEIGHTS_BYTES, error=PilotWeightsError, what="weights archive")  # before torch reads it
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)

@@ -203,3 +203,12 @@ def test_a_pilot_the_chosen_denoiser_would_ignore_is_refused():
         with pytest.raises(ValueError, match="would ignore it"):
             SurfaceParams(denoise=denoise, pilot="learned")
     SurfaceParams(denoise="spectral", pilot="learned")  # the local filter: accepted
+
+
+def test_an_oversized_weights_archive_is_refused_before_torch_reads_it(monkeypatch):
+    import depth.fileio
+    from palpation.pilot_net import PilotWeightsError, load_pilot_net
+
+    monkeypatch.setattr(depth.fileio, "MAX_WEIGHTS_BYTES", 1024)
+    with pytest.raises(PilotWeightsError, match="over the limit"):
+        load_pilot_net(pilot_weights_path())

@@ -164,6 +164,13 @@ def build_session(args: argparse.Namespace) -> dict:
     hf = load_heightfield(hf_path)
     reference_path = getattr(args, "reference_heightfield", None)
     reference = load_heightfield(reference_path) if reference_path else None
+    # the touchable surface depends on the heightfield alone: prepared (minutes on a large fine map,
+    # with a progress bar) before any device is opened, so that a real device's link is not left
+    # unserviced meanwhile and a bad setting is refused without touching the hardware
+    surface_params = SurfaceParams(tip_radius_m=opts.tip_radius_um * 1e-6, denoise=args.denoise,
+                                   **({"pilot": args.pilot} if getattr(args, "pilot", None) else {}))
+    with surface_progress(hf.z.shape, hf.spacing_m) as bar:
+        touchable = touchable_heights(hf.z, hf.spacing_m, surface_params, hf.z_std_m, progress=bar)
     uri = args.device or f"sim:{args.stroke}"
     scheme, _, rest = uri.partition(":")
     is_sim = scheme == "sim"
@@ -178,10 +185,6 @@ def build_session(args: argparse.Namespace) -> dict:
     try:
         scene = place_heightfield(hf, info, scale=opts.scale or DEFAULT_SCALE,
                                   height_gain=opts.height_gain or DEFAULT_HEIGHT_GAIN)
-        surface_params = SurfaceParams(tip_radius_m=opts.tip_radius_um * 1e-6, denoise=args.denoise,
-                                       **({"pilot": args.pilot} if getattr(args, "pilot", None) else {}))
-        with surface_progress(hf.z.shape, hf.spacing_m) as bar:  # minutes on a large fine map: say so
-            touchable = touchable_heights(hf.z, hf.spacing_m, surface_params, hf.z_std_m, progress=bar)
         surface = build_surface(hf, scene, surface_params, bandlimited=touchable)
         params = RenderParams(stiffness_n_per_m=opts.stiffness_n_per_mm * 1e3, damping_n_s_per_m=opts.damping_n_s_per_m,
                               mu_static=opts.mu_static, mu_kinetic=opts.mu_kinetic)

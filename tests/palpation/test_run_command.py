@@ -154,3 +154,23 @@ def test_bench_command_runs(tmp_path, capsys):
     assert "| ServoLoop.step (null device) |" in report and "| servo loop |" in report
     beside = json.loads((tmp_path / "servo.json").read_text())
     assert beside["compute"]["ticks"] == result["compute"]["ticks"] and "load_average" in beside["machine"]
+
+
+def test_a_real_device_is_opened_only_after_the_surface_is_prepared(monkeypatch, tmp_path):
+    """Preparing the surface can take minutes; a device opened before it would sit unserviced (its
+    firmware keep-alive trips) and a Ctrl-C or a refused setting there must not involve it."""
+    import devices.registry
+    import palpation.surface
+
+    opened = []
+    monkeypatch.setattr(devices.registry, "open_device", lambda uri: opened.append(uri))
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(palpation.surface, "touchable_heights", interrupted)
+    assert main(["--device", "serial:/dev/ttyHAPTIC-none", "--no-plot", "--out", str(tmp_path / "o")]) == 130
+    assert opened == []
+    assert main(["--device", "serial:/dev/ttyHAPTIC-none", "--denoise", "none", "--pilot", "learned", "--no-plot",
+                 "--out", str(tmp_path / "o")]) == 2  # a pilot the denoiser would ignore: refused, no device
+    assert opened == []

@@ -51,11 +51,13 @@ class StiffnessMap:
 def press_grid(hf: Heightfield, tissue: TissueParams | None, grid: int = 7, force_n: float = 1.0, seed: int = 0,
                cover: float = 0.7, profile: str = "sim", render_params: RenderParams | None = None,
                surface_params: SurfaceParams | None = None, scale: float = DEFAULT_SCALE,
-               height_gain: float = DEFAULT_HEIGHT_GAIN, progress: bool = False, **timing: float) -> StiffnessMap:
+               height_gain: float = DEFAULT_HEIGHT_GAIN, progress: bool = False,
+               touchable: np.ndarray | None = None, **timing: float) -> StiffnessMap:
     """Press at ``grid`` x ``grid`` points of ``hf`` (see the module docstring).
 
     ``tissue``: the tissue under the skin (``None``: the rigid wall); ``timing`` overrides
-    :data:`PRESS_TIMING`.
+    :data:`PRESS_TIMING`; ``touchable``: :func:`palpation.surface.touchable_heights` of ``hf`` with
+    ``surface_params`` when the caller has it (it is not prepared again).
     """
     from palpation.simulate import place_tissue, stroke_device
 
@@ -65,7 +67,7 @@ def press_grid(hf: Heightfield, tissue: TissueParams | None, grid: int = 7, forc
         raise ValueError(f"cover must be in (0, 1], got {cover!r}")
     info = load_profile(profile)
     scene = place_heightfield(hf, info, scale=scale, height_gain=height_gain)
-    surface = build_surface(hf, scene, surface_params)
+    surface = build_surface(hf, scene, surface_params, bandlimited=touchable)
     placed = None if tissue is None else place_tissue(tissue, hf, scene, profile)
     height_m, width_m = hf.extent_m
     xs = np.linspace((1 - cover) / 2, (1 + cover) / 2, grid) * width_m * 1e3

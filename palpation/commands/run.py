@@ -215,7 +215,7 @@ def build_session(args: argparse.Namespace) -> dict:
     return {
         "heightfield": hf, "heightfield_path": hf_path, "scene": scene, "surface": surface, "device": device,
         "render_params": params, "duration_s": duration if not is_sim else None, "warnings": messages,
-        "uri": uri, "is_sim": is_sim, "surface_params": surface_params, "reference": reference,
+        "uri": uri, "is_sim": is_sim, "surface_params": surface_params, "touchable": touchable, "reference": reference,
         "reference_path": reference_path, "tissue": tissue, "tissue_params": tissue_params, "options": opts,
     }
 
@@ -304,7 +304,7 @@ def _run_press_grid(args: argparse.Namespace, session: dict) -> int:
     params = session["tissue_params"]
     smap = press_grid(session["heightfield"], params, grid=opts.grid, force_n=opts.force_n, seed=opts.seed,
                       render_params=session["render_params"], progress=True,
-                      surface_params=session["surface_params"],
+                      surface_params=session["surface_params"], touchable=session["touchable"],
                       scale=session["scene"].scale, height_gain=session["scene"].height_gain)
     out_dir = Path(args.out)
     inclusions = () if params is None else params.inclusions

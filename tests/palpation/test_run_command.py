@@ -174,3 +174,20 @@ def test_a_real_device_is_opened_only_after_the_surface_is_prepared(monkeypatch,
     assert main(["--device", "serial:/dev/ttyHAPTIC-none", "--denoise", "none", "--pilot", "learned", "--no-plot",
                  "--out", str(tmp_path / "o")]) == 2  # a pilot the denoiser would ignore: refused, no device
     assert opened == []
+
+
+def test_press_grid_prepares_the_surface_once(monkeypatch, tmp_path):
+    import palpation.scene
+    import palpation.surface
+
+    calls = []
+    real = palpation.surface.touchable_heights
+
+    def counting(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(palpation.surface, "touchable_heights", counting)
+    monkeypatch.setattr(palpation.scene, "touchable_heights", counting)
+    assert main(["--sim", "--stroke", "press-grid", "--grid", "2", "--no-plot", "--out", str(tmp_path / "g")]) == 0
+    assert len(calls) == 1

@@ -606,8 +606,6 @@ def _generator_stage_bytes(lf: LightField, config: DepthConfig) -> int:
     centre view (``guide``, ``normalise="cgan_shared"``) or on a batch of views (``normalise`` "cgan",
     "fusion"), :func:`depth.illumination.cgan.generator_peak_bytes`; 0 without the generator.  The
     normalise and guide stages run one after the other and before the cost stage, which each frees."""
-    from depth.illumination.cgan import generator_peak_bytes
-
     u, v, h, w, _ = lf.views.shape
     passes = []  # (options naming the weights, views at once)
     if config.normalise in GENERATOR_METHODS:
@@ -615,6 +613,10 @@ def _generator_stage_bytes(lf: LightField, config: DepthConfig) -> int:
         passes.append((config.normalise_options, batch))
     if config.guide in GENERATOR_METHODS:  # applied to the centre view alone
         passes.append((config.guide_options, 1))
+    if not passes:
+        return 0  # no generator: torch is not imported for the estimate
+    from depth.illumination.cgan import generator_peak_bytes
+
     return max((generator_peak_bytes(_generator_config(options), h, w, n) for options, n in passes), default=0)
 
 
@@ -659,9 +661,11 @@ def _pair_blend(volume: np.ndarray, views: np.ndarray, disparities: np.ndarray, 
 
     step = config.pair_view_step
     chosen = [(du, dv) for du, dv in offsets if du % step == 0 and dv % step == 0]
-    if not opposite_pairs(chosen):
+    n_pairs = len(opposite_pairs(chosen))
+    if not n_pairs:
         chosen = offsets
-    if not opposite_pairs(chosen):
+        n_pairs = len(opposite_pairs(chosen))
+    if not n_pairs:
         diagnostics["pairs"] = {"n_pairs": 0}
         return volume
     u_n, v_n = views.shape[:2]
@@ -669,7 +673,7 @@ def _pair_blend(volume: np.ndarray, views: np.ndarray, disparities: np.ndarray, 
                              "cubic" if shift_method == "cubic" else "phase", _threads(config))
     near = saturation_share_map(views[u_n // 2, v_n // 2], SATURATION_LEVEL)
     share = config.pair_weight + (config.pair_saturated_weight - config.pair_weight) * near
-    diagnostics["pairs"] = {"n_pairs": len(opposite_pairs(chosen)), "mean_share": float(np.mean(share))}
+    diagnostics["pairs"] = {"n_pairs": n_pairs, "mean_share": float(np.mean(share))}
     return blend_pairs(volume, pairs, share)
 
 

@@ -99,4 +99,4 @@ def blend_pairs(volume: np.ndarray, pairs: np.ndarray, share: np.ndarray | float
     if float(share.min()) < 0.0 or float(share.max()) > 1.0:
         raise ValueError("pair share must lie in [0, 1]")
     scale = np.float32(float(np.median(volume)) / max(float(np.median(pairs)), 1e-9))
-    return (volume + share * (scale * pairs - volume)).astype(np.float32)
+    return (volume + share * (scale * pairs - volume)).astype(np.float32, copy=False)  # float32 already

@@ -366,15 +366,16 @@ def train_cgan(config: TrainConfig, data: dict[str, tuple[np.ndarray, np.ndarray
             "torch_rng": torch.get_rng_state(), "generator_config": asdict(config.generator),
         }))
 
-    interrupted = {"flag": False}
+    interrupted = {"flag": False, "signum": signal.SIGINT}
 
     def on_term(signum, frame):  # noqa: ARG001 - signal handler signature
-        interrupted["flag"] = True
+        if not interrupted["flag"]:
+            interrupted.update(flag=True, signum=signum)
 
-    # SIGTERM and Ctrl-C (SIGINT) stop at the end of the current step, so the checkpoint is
-    # always of a whole step.
-    old_handlers = ({sig: signal.signal(sig, on_term) for sig in (signal.SIGTERM, signal.SIGINT)}
-                    if _main_thread() else {})
+    # SIGTERM, SIGHUP and Ctrl-C (SIGINT) stop at the end of the current step, so the checkpoint
+    # is always of a whole step; the command then exits 128 + the signal (palpation.stop_signals)
+    stop_signals = [signal.SIGTERM, signal.SIGINT] + ([signal.SIGHUP] if hasattr(signal, "SIGHUP") else [])
+    old_handlers = {sig: signal.signal(sig, on_term) for sig in stop_signals} if _main_thread() else {}
     g.train()
     d.train()
     stopped_early = False
@@ -437,7 +438,7 @@ def train_cgan(config: TrainConfig, data: dict[str, tuple[np.ndarray, np.ndarray
                 elapsed = time.perf_counter() - t0
                 save_checkpoint()
             if interrupted["flag"]:
-                raise KeyboardInterrupt
+                raise _stop_exception(interrupted["signum"])
     except KeyboardInterrupt:
         elapsed = time.perf_counter() - t0
         save_checkpoint()
@@ -470,6 +471,21 @@ def _lr_factor(step: int, config: TrainConfig) -> float:
     if step < start:
         return 1.0
     return max(0.0, 1.0 - (step - start) / max(config.steps - start, 1.0))
+
+
+class TrainingStopped(KeyboardInterrupt):
+    """Training stopped by the signal ``signum`` after a whole step (its checkpoint saved): a
+    ``KeyboardInterrupt`` as Ctrl-C's, carrying the signal so that the ``palpate`` command exits
+    128 + it (``palpation.stop_signals.exit_status`` reads ``signum``)."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = int(signum)
+        super().__init__(signal.Signals(self.signum).name)
+
+
+def _stop_exception(signum: int) -> KeyboardInterrupt:
+    """Ctrl-C as Python raises it, any other stop signal as :class:`TrainingStopped`."""
+    return KeyboardInterrupt() if signum == signal.SIGINT else TrainingStopped(signum)
 
 
 def _main_thread() -> bool:

@@ -87,6 +87,28 @@ def test_resume_after_an_interruption_continues_bit_for_bit(tmp_path, tiny_data)
         assert torch.equal(x, y)
 
 
+def test_a_sigterm_stops_training_after_a_whole_step_and_names_itself(tmp_path, tiny_data):
+    """SIGTERM (and SIGHUP) finish the step, save the checkpoint and raise a KeyboardInterrupt that
+    carries the signal, so `palpate train-cgan` exits 143 (not Ctrl-C's 130)."""
+    import os
+    import signal
+
+    from depth.illumination.cgan_train import TrainingStopped
+    from palpation.stop_signals import exit_status
+
+    def terminate(line):  # a SIGTERM right after the first validation, mid-run
+        if line.startswith("{"):
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    config = small_config(out_dir=str(tmp_path), steps=10, val_every=5, checkpoint_every=100, generator=TINY,
+                          patience=100)
+    with pytest.raises(TrainingStopped) as err:
+        train_cgan(config, data=tiny_data, log=terminate)
+    assert exit_status(err.value) == 143
+    assert (tmp_path / "checkpoint.pt").is_file()
+    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL  # the training's handler is gone
+
+
 def test_early_stopping_stops(tmp_path, tiny_data):
     res = train_cgan(small_config(out_dir=str(tmp_path), steps=200, val_every=2, checkpoint_every=50,
                                   generator=TINY, patience=1, min_delta_db=100.0), data=tiny_data)
